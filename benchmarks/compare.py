@@ -38,12 +38,13 @@ generated training set(s); ``--n-test 0`` leaves the generated test sets out.
 leave-one-group-out cross-validation instead of the generated data: the
 groups of ``meta.json`` are held out together, one recording at a time when
 no groups are given, or the groups come from ``--group-by REGEX`` on the file
-names. In every fold each segmenter is fitted on the training recordings
-only, resampled to the folder's ``dt`` where a recording has its own rate. A
-segmenter class that declares ``trains_on_stitched = True`` is instead
-trained on ``--stitched-n`` tasks stitched (at the folder's ``dt``, in the
-first regime of ``--regime``) from a library built from the training
-recordings' segments (:func:`probseg.library.library_from_recordings`).
+names. In every fold each segmenter gets the training recordings only
+(resampled to the folder's ``dt`` where a recording has its own rate) through
+``Segmenter.fit_recordings``: classic detectors tune their settings on them,
+the EM learner fits on them, and a segmenter that declares
+``trains_on_stitched = True`` (the neural detector) trains on
+``--stitched-n`` tasks stitched from a library of their labelled segments,
+with the options of its ``transfer`` setting (:mod:`probseg.transfer`).
 Every test recording is predicted at its own ``dt``; scores are
 micro-averaged over the test recordings of all folds, each with its own
 ``dt``. ``fit_s`` is the mean time per fold (library and stitching
@@ -109,7 +110,7 @@ NO_DT_FRACTIONS = (0.02, 0.04)
 DEFAULT_N_TRAIN = 500
 DEFAULT_N_TEST = 200
 #: tasks stitched for segmenters that train on stitched data in --real runs
-DEFAULT_STITCHED_N = 200
+DEFAULT_STITCHED_N = 400
 #: trajectories per predict call (for the progress bar)
 PREDICT_CHUNK = 10
 GROUPS = {"ruptures": ("kernelcpd", "pelt")}
@@ -637,9 +638,7 @@ def regimes_of(text: str) -> list[str]:
 def run_real(args, path: str, entries, result: Result) -> None:
     """Leave-one-group-out cross-validation on a labelled-recordings folder."""
     from probseg.cli import resample_recordings
-    from probseg.library import library_from_recordings
     from probseg.recordings import load_recordings
-    from probseg.stitch import StitchConfig, stitch
 
     folder = Path(path)
     if not folder.exists():
@@ -677,7 +676,6 @@ def run_real(args, path: str, entries, result: Result) -> None:
             f"(margin {args.margin} s = {margins.headline} samples)"
         )
     progress = not args.no_progress
-    regime = regimes_of(args.regime)[0]
     for entry in _bar(entries, desc=f"segmenters ({name})", unit="seg", disable=not progress):
         cls = entry.cls
         stitched = bool(getattr(cls, "trains_on_stitched", False))
@@ -691,23 +689,18 @@ def run_real(args, path: str, entries, result: Result) -> None:
             train = resample_recordings(recset, train_idx)
 
             def fit(model, train=train, k=k, stitched=stitched):
-                if stitched:
-                    with warnings.catch_warnings(record=True) as caught:
-                        warnings.simplefilter("always")
-                        lib = library_from_recordings(train)
-                    for w in caught:  # short segments and rare labels, once each
-                        note = f"{name} fold {k}: {w.message}"
-                        if note not in result.notes:
-                            result.notes.append(note)
-                    cfg = StitchConfig(regime=regime, noise=args.noise)
-                    model.fit(stitch(lib, args.stitched_n, seed=1000 * args.seed + k, config=cfg))
-                else:
-                    model.fit(
-                        [r.data for r in train.recordings],
-                        [r.boundaries for r in train.recordings],
-                        [r.labels for r in train.recordings],
-                        dt=train.dt if eff_dt is None else eff_dt,
+                # every segmenter sees the fold's training recordings only;
+                # NeuralSegmenter.fit_recordings stitches its training tasks
+                # from a library of their segments (probseg.transfer)
+                with warnings.catch_warnings(record=True) as caught:
+                    warnings.simplefilter("always")
+                    model.fit_recordings(
+                        train, dt=eff_dt, n_stitched=args.stitched_n if stitched else None
                     )
+                for w in caught:  # short segments and rare labels, once each
+                    note = f"{name} fold {k}: {w.message}"
+                    if note not in result.notes:
+                        result.notes.append(note)
 
             model, finfo = fit_timed(entry, fit)
             if "error" in finfo:

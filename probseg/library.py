@@ -51,8 +51,9 @@ class PrimitiveLibrary:
         Demonstrations are movements relative to their start (all start at
         the origin). The stitcher then translates each primitive to the
         previous end, and every transition is allowed.
-    n_basis : int
-        Basis functions per DoF of every ProMP.
+    n_basis : int or dict of str to int
+        Basis functions per DoF of every ProMP, or per primitive name (long
+        periodic primitives need more than short point-to-point ones).
     threshold : float, optional
         Transition distance threshold in the units of the space. Default:
         ``threshold_factor`` times the pooled RMS scatter of demonstration
@@ -95,7 +96,7 @@ class PrimitiveLibrary:
         robot: str | None = None,
         frame: str | None = None,
         relative: bool = False,
-        n_basis: int = 20,
+        n_basis: int | Mapping[str, int] = 20,
         threshold: float | None = None,
         threshold_factor: float = 4.0,
         promp_kwargs: dict | None = None,
@@ -117,7 +118,15 @@ class PrimitiveLibrary:
         self.robot = robot
         self.frame = frame
         self.relative = bool(relative)
-        self.n_basis = int(n_basis)
+        if isinstance(n_basis, Mapping):
+            missing = sorted(set(map(str, demos)) - set(map(str, n_basis)))
+            if missing:
+                raise ValueError(f"n_basis is a dict but names no basis count for {missing}")
+            self.n_basis = {str(k): int(v) for k, v in n_basis.items() if str(k) in demos}
+            if any(v < 2 for v in self.n_basis.values()):
+                raise ValueError(f"every n_basis must be >= 2; got {self.n_basis}")
+        else:
+            self.n_basis = int(n_basis)
         self.promp_kwargs = dict(promp_kwargs or {})
         self.source = source
         self.settings = dict(settings or {})
@@ -130,11 +139,11 @@ class PrimitiveLibrary:
                     f"primitive {name!r} needs at least 2 demonstrations; got {len(items)}"
                 )
             self.demos[name] = [
-                as_trajectory(x, f"demos[{name!r}][{i}]", n_dofs=d, min_steps=self.n_basis)
+                as_trajectory(x, f"demos[{name!r}][{i}]", n_dofs=d, min_steps=self.n_basis_of(name))
                 for i, x in enumerate(items)
             ]
         self.promps = {
-            name: ProMP(d, self.n_basis, **self.promp_kwargs).fit(self.demos[name])
+            name: ProMP(d, self.n_basis_of(name), **self.promp_kwargs).fit(self.demos[name])
             for name in self.names
         }
         self.start_mean = np.array([np.mean([x[0] for x in self.demos[n]], 0) for n in self.names])
@@ -161,6 +170,12 @@ class PrimitiveLibrary:
                 + ", ".join(f"{k}: {v:.4g}" for k, v in nearest.items())
                 + "); raise the threshold or add demonstrations"
             )
+
+    def n_basis_of(self, name: str) -> int:
+        """Basis functions per DoF of primitive ``name``."""
+        if isinstance(self.n_basis, dict):
+            return self.n_basis[name]
+        return self.n_basis
 
     def _auto_threshold(self) -> float:
         scatter = []

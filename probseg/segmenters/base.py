@@ -382,6 +382,47 @@ class Segmenter(abc.ABC):
         """Learn from validated float64 trajectories."""
 
     # ----------------------------------------------------------- predict
+    def fit_recordings(self, recordings, indices=None, dt=None, n_stitched=None) -> Segmenter:
+        """Fit on labelled recordings (a cross-validation fold's training side).
+
+        The default fits on the recordings themselves (their data, boundaries
+        and labels), or, for a class with ``trains_on_stitched = True``, on
+        ``n_stitched`` (default 200) StitchMP tasks stitched from a library of
+        their labelled segments (:func:`probseg.transfer.stitch_like` with the
+        recordings' label sequences and durations). Segmenters that build
+        their training data otherwise override it (the neural detector has
+        its own options).
+
+        Parameters
+        ----------
+        recordings : RecordingSet
+            At one rate (:func:`probseg.cli.resample_recordings`).
+        indices : sequence of int, optional
+            Which recordings to use (default all).
+        dt : float, optional
+            Sampling period to assume when the recordings have none.
+        n_stitched : int, optional
+            Tasks to stitch (``trains_on_stitched`` classes only).
+        """
+        idx = range(len(recordings)) if indices is None else [int(i) for i in indices]
+        recs = [recordings.recordings[i] for i in idx]
+        if not recs:
+            raise ValueError("fit_recordings needs at least one training recording")
+        dt_use = recordings.dt if recordings.dt is not None else dt
+        if getattr(self, "trains_on_stitched", False):
+            from ..transfer import stitch_like
+
+            gen = stitch_like(
+                recordings, list(idx), n_tasks=int(n_stitched or 200), options="stats", dt=dt_use
+            )
+            return self.fit(gen.X, gen.boundaries, gen.labels, dt=dt_use)
+        return self.fit(
+            [r.data for r in recs],
+            [r.boundaries for r in recs],
+            [r.labels for r in recs],
+            dt=dt_use,
+        )
+
     def _prepare(self, X, dt):
         self._check_fitted()
         X, dt, _, _ = self._unpack(X, dt)

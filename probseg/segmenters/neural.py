@@ -44,35 +44,62 @@ from pathlib import Path
 
 import numpy as np
 
-from .._validation import seconds_to_samples
+from .._validation import as_boundaries, seconds_to_samples
 from ..metrics import f_score
 from .base import Segmenter, peaks_to_boundaries, resample
 
-__all__ = ["NeuralSegmenter", "features"]
+__all__ = ["NeuralSegmenter", "decode_sequences", "features"]
 
 ARCHS = ("tcn", "bigru")
-_N_FEATURES = 10
 _WEIGHTS_PREFIX = "weights/"
 
 
-def features(x: np.ndarray, dt: float) -> np.ndarray:
+FEATURE_SETS = {"kinematic": 10, "speed": 13}
+
+
+def _moving_mean(a: np.ndarray, w: int) -> np.ndarray:
+    if w <= 1 or len(a) < 2:
+        return a
+    c = np.cumsum(np.pad(a, (w // 2 + 1, w - 1 - w // 2), mode="edge"))
+    return (c[w:] - c[:-w])[: len(a)] / w
+
+
+def features(
+    x: np.ndarray, dt: float, kind: str = "kinematic", window: int | None = None
+) -> np.ndarray:
     """Per-step features of one Cartesian trajectory.
 
     Parameters
     ----------
     x : ndarray, shape (T, 3)
     dt : float
+    kind : {"kinematic", "speed"}
+        ``"kinematic"``: position minus its mean (3), velocity (3),
+        acceleration (3), speed (1). ``"speed"`` adds three channels that
+        expose the speed whatever its scale: the speed divided by the
+        trajectory's 95th-percentile speed, the log of that ratio (floored
+        at 1e-3) and its running mean over ``window`` samples (default
+        0.5 s), which stays high through an oscillation and drops in a rest.
+    window : int, optional
+        Samples of the running mean (``"speed"`` only).
 
     Returns
     -------
-    ndarray, shape (T, 10), float32
-        Position minus its mean (3), velocity (3), acceleration (3), speed (1).
+    ndarray, shape (T, 10) or (T, 13), float32
     """
+    if kind not in FEATURE_SETS:
+        raise ValueError(f"features must be one of {tuple(FEATURE_SETS)}; got {kind!r}")
     pos = x - x.mean(axis=0, keepdims=True)
     vel = np.gradient(x, dt, axis=0) if len(x) > 1 else np.zeros_like(x)
     acc = np.gradient(vel, dt, axis=0) if len(x) > 1 else np.zeros_like(x)
     speed = np.linalg.norm(vel, axis=1, keepdims=True)
-    return np.concatenate([pos, vel, acc, speed], axis=1).astype(np.float32)
+    parts = [pos, vel, acc, speed]
+    if kind == "speed":
+        top = float(np.percentile(speed, 95)) if len(speed) else 0.0
+        rel = speed / top if top > 0 else np.zeros_like(speed)
+        w = int(window) if window is not None else max(1, int(round(0.5 / dt)))
+        parts += [rel, np.log(np.maximum(rel, 1e-3)), _moving_mean(rel[:, 0], w)[:, None]]
+    return np.concatenate(parts, axis=1).astype(np.float32)
 
 
 def _smoothed_targets(n: int, bounds: np.ndarray, sigma: float) -> np.ndarray:
@@ -174,6 +201,72 @@ def _build_net(
     raise ValueError(f"arch must be one of {ARCHS}; got {arch!r}")
 
 
+def decode_sequences(logp, log_pb, sequences, log_prior=None, min_len=None):
+    """Best segmentation that follows one of the given label sequences.
+
+    A segmentation into labels ``c_1 .. c_L`` (one of ``sequences``) scores
+    the sum of ``logp[c_j, t]`` over the steps of every segment plus
+    ``log_pb`` at every interior boundary plus the sequence's ``log_prior``;
+    segments of label ``k`` are at least ``min_len[k]`` steps long. The
+    maximum over all segmentations and sequences is found exactly by a
+    dynamic programme over segment ends with running maxima, O(L T) per
+    sequence.
+
+    Parameters
+    ----------
+    logp : ndarray, shape (K, T)
+        Per-step log-probability of every label.
+    log_pb : ndarray, shape (T,)
+        Log-probability of a boundary at every step.
+    sequences : list of list of int
+        Allowed label sequences (indices into ``logp``'s rows).
+    log_prior : sequence of float, optional
+        Log prior of every sequence (default 0).
+    min_len : sequence of int, optional
+        Shortest segment per label (default 1).
+
+    Returns
+    -------
+    (ndarray of int64, int)
+        Interior boundaries and the index of the chosen sequence; empty
+        boundaries and -1 when no sequence fits into ``T`` steps.
+    """
+    logp = np.asarray(logp, dtype=np.float64)
+    k, t = logp.shape
+    log_pb = np.asarray(log_pb, dtype=np.float64)
+    cum = np.zeros((k, t + 1))
+    np.cumsum(logp, axis=1, out=cum[:, 1:])
+    mins = np.ones(k, dtype=np.int64) if min_len is None else np.maximum(1, min_len)
+    prior = np.zeros(len(sequences)) if log_prior is None else np.asarray(log_prior, float)
+    pos = np.arange(t + 1)
+    bonus = np.concatenate([log_pb, [-np.inf]])  # a boundary at T is not interior
+    best = (-np.inf, np.zeros(0, dtype=np.int64), -1)
+    for q, seq in enumerate(sequences):
+        if int(mins[list(seq)].sum()) > t:
+            continue
+        a = np.full(t + 1, -np.inf)
+        a[0] = 0.0
+        back = []
+        for j, c in enumerate(seq):
+            g = a - cum[c] + (bonus if j > 0 else 0.0)
+            if j == 0:
+                g[1:] = -np.inf  # the first segment starts at 0
+            m = np.maximum.accumulate(g)
+            arg = np.maximum.accumulate(np.where(g >= m, pos, 0))
+            new = np.full(t + 1, -np.inf)
+            w = int(mins[c])
+            new[w:] = cum[c][w:] + m[: t + 1 - w]
+            back.append(np.concatenate([np.zeros(w, dtype=np.int64), arg[: t + 1 - w]]))
+            a = new
+        score = a[t] + prior[q]
+        if score > best[0]:
+            ends = [t]
+            for j in range(len(seq) - 1, 0, -1):
+                ends.append(int(back[j][ends[-1]]))
+            best = (score, np.asarray(ends[:0:-1], dtype=np.int64), q)
+    return best[1], best[2]
+
+
 class NeuralSegmenter(Segmenter):
     """Neural boundary detector trained on labelled (e.g. stitched) trajectories.
 
@@ -212,6 +305,16 @@ class NeuralSegmenter(Segmenter):
     seed : int
     progress : bool
         Show tqdm progress bars.
+    features : {"kinematic", "speed"}
+        Input channels (see :func:`features`).
+    transfer : str
+        Options of :meth:`fit_recordings`, a comma-separated subset of
+        ``stats, rest, augment, calibrate, finetune`` (or ``all``,
+        ``none``); see :mod:`probseg.transfer`. :meth:`fit` ignores it.
+    stitched_n : int
+        Tasks stitched by :meth:`fit_recordings`.
+    finetune_epochs : int
+        Epochs of the ``finetune`` option.
     """
 
     supervised = True
@@ -246,6 +349,10 @@ class NeuralSegmenter(Segmenter):
         checkpoint: str | None = None,
         seed: int = 0,
         progress: bool = False,
+        features: str = "kinematic",
+        transfer: str = "stats,rest,augment,calibrate",
+        stitched_n: int = 400,
+        finetune_epochs: int = 10,
     ) -> None:
         self.arch = arch
         self.width = width
@@ -268,6 +375,10 @@ class NeuralSegmenter(Segmenter):
         self.checkpoint = checkpoint
         self.seed = seed
         self.progress = progress
+        self.features = features
+        self.transfer = transfer
+        self.stitched_n = stitched_n
+        self.finetune_epochs = finetune_epochs
 
     @classmethod
     def _get_test_params(cls) -> dict:
@@ -309,6 +420,17 @@ class NeuralSegmenter(Segmenter):
             raise ValueError(f"val_fraction must be in (0, 1); got {self.val_fraction}")
         if self.model_dt is not None and not self.model_dt > 0:
             raise ValueError(f"model_dt must be > 0 seconds or None; got {self.model_dt}")
+        if self.features not in FEATURE_SETS:
+            raise ValueError(
+                f"features must be one of {tuple(FEATURE_SETS)}; got {self.features!r}"
+            )
+        from ..transfer import parse_transfer
+
+        parse_transfer(self.transfer)
+        for name in ("stitched_n", "finetune_epochs"):
+            v = getattr(self, name)
+            if int(v) != v or v < 1:
+                raise ValueError(f"{name} must be a positive integer; got {v!r}")
 
     def receptive_field(self) -> int:
         """Samples of context the TCN sees (at ``model_dt``); -1 for the BiGRU (all)."""
@@ -334,11 +456,42 @@ class NeuralSegmenter(Segmenter):
         return resample(x, dt, mdt)
 
     def _feats(self, X, dt) -> list[np.ndarray]:
+        return [(f - self.feat_mean_) / self.feat_std_ for f in self._raw_feats(X, dt)]
+
+    def _raw_feats(self, X, dt) -> list[np.ndarray]:
         step = self.model_dt_ if self.model_dt_ is not None else 1.0
-        return [
-            (features(self._to_model_rate(x, dt), step) - self.feat_mean_) / self.feat_std_
-            for x in X
+        window = None if self.model_dt_ is not None else 25
+        return [features(self._to_model_rate(x, dt), step, self.features, window) for x in X]
+
+    def _model_bounds(self, X, boundaries, dt) -> tuple[list, list]:
+        """Trajectories and boundaries at the model's rate."""
+        ratio = 1.0 if dt is None or self.model_dt_ is None else dt / self.model_dt_
+        Xm = [self._to_model_rate(x, dt) for x in X]
+        Bm = [
+            np.unique(np.clip(np.rint(np.asarray(b) * ratio).astype(np.int64), 1, len(x) - 1))
+            for b, x in zip(boundaries, Xm, strict=True)
         ]
+        return Xm, Bm
+
+    def _targets(self, feats, Bm, labels):
+        """Smoothed boundary targets and per-step classes (-100: no class)."""
+        cls_index = {c: i for i, c in enumerate(self.classes_)}
+        targets, classes = [], []
+        for i, (f, b) in enumerate(zip(feats, Bm, strict=True)):
+            targets.append(_smoothed_targets(len(f), b, self.target_sigma))
+            if self.classes_:
+                edges = np.concatenate([[0], b, [len(f)]])
+                if labels is None or len(labels[i]) != len(edges) - 1:
+                    c = np.full(len(f), -100)
+                else:
+                    c = np.repeat([cls_index.get(s, -100) for s in labels[i]], np.diff(edges))
+                classes.append(c.astype(np.int64))
+        return targets, classes
+
+    def _margin(self) -> int:
+        if self.model_dt_ is not None:
+            return max(1, seconds_to_samples(self.margin_s, self.model_dt_, "margin_s"))
+        return max(1, int(self.margin_s))
 
     # ---------------------------------------------------------------- fit
     def _fit(self, X, boundaries, labels, dt) -> None:
@@ -353,30 +506,19 @@ class NeuralSegmenter(Segmenter):
                 "the training data have no dt; give model_dt=None to run at the data's sample rate"
             )
         self.model_dt_ = None if dt is None else (self.model_dt or dt)
-        ratio = 1.0 if dt is None else dt / self.model_dt_
-        # boundaries at the model rate
-        Xm = [self._to_model_rate(x, dt) for x in X]
-        Bm = [
-            np.unique(np.clip(np.rint(b * ratio).astype(np.int64), 1, len(x) - 1))
-            for b, x in zip(boundaries, Xm, strict=True)
-        ]
+        self.dt_fit_ = dt
+        self.grammar_ = None
+        Xm, Bm = self._model_bounds(X, boundaries, dt)
         step = self.model_dt_ if self.model_dt_ is not None else 1.0
-        raw = [features(x, step) for x in Xm]
+        window = None if self.model_dt_ is not None else 25
+        raw = [features(x, step, self.features, window) for x in Xm]
         cat = np.concatenate(raw)
         self.feat_mean_ = cat.mean(axis=0).astype(np.float32)
         self.feat_std_ = (cat.std(axis=0) + 1e-6).astype(np.float32)
         feats = [(f - self.feat_mean_) / self.feat_std_ for f in raw]
-        # labels -> per-step classes
         self.classes_ = sorted({s for lab in labels for s in lab}) if labels is not None else []
         k = len(self.classes_)
-        cls_index = {c: i for i, c in enumerate(self.classes_)}
-        targets, classes = [], []
-        for f, b, i in zip(feats, Bm, range(len(feats)), strict=True):
-            targets.append(_smoothed_targets(len(f), b, self.target_sigma))
-            if k:
-                edges = np.concatenate([[0], b, [len(f)]])
-                c = np.repeat([cls_index[s] for s in labels[i]], np.diff(edges))
-                classes.append(c.astype(np.int64))
+        targets, classes = self._targets(feats, Bm, labels)
         # split
         rng = np.random.default_rng(self.seed)
         n = len(feats)
@@ -385,55 +527,100 @@ class NeuralSegmenter(Segmenter):
         val_idx, tr_idx = np.sort(perm[:n_val]), np.sort(perm[n_val:])
         if len(tr_idx) == 0:
             tr_idx = val_idx
+        if len(val_idx) == 0:  # one trajectory: it validates itself
+            val_idx = tr_idx
         torch.manual_seed(self.seed)
         net = _build_net(
-            self.arch, _N_FEATURES, self.width, self.depth, self.kernel, k, self.dropout
+            self.arch,
+            FEATURE_SETS[self.features],
+            self.width,
+            self.depth,
+            self.kernel,
+            k,
+            self.dropout,
         ).to(device)
-        opt = torch.optim.AdamW(net.parameters(), lr=self.lr, weight_decay=self.weight_decay)
-        n_batches = math.ceil(len(tr_idx) / self.batch_size)
-        sched = torch.optim.lr_scheduler.OneCycleLR(
-            opt, max_lr=self.lr, total_steps=max(1, self.epochs * n_batches), pct_start=0.15
-        )
-        margin = (
-            max(1, seconds_to_samples(self.margin_s, self.model_dt_, "margin_s"))
-            if self.model_dt_ is not None
-            else max(1, int(self.margin_s))
-        )
+        margin = self._margin()
         self.margin_samples_ = margin
+        val_feats = [feats[i] for i in val_idx]
+        val_bounds = [Bm[i] for i in val_idx]
+        state = self._train_loop(
+            net,
+            [feats[i] for i in tr_idx],
+            [targets[i] for i in tr_idx],
+            [classes[i] for i in tr_idx] if k else [],
+            val_feats,
+            val_bounds,
+            self.epochs,
+            self.lr,
+            Path(self.checkpoint) if self.checkpoint else None,
+            f"training {self.arch}",
+            torch,
+            device,
+        )
+        self.net_ = net
+        self.history_ = state["history"]
+        # decision settings on the validation split
+        probs = self._proba_feats(net, val_feats, torch, device)
+        self.threshold_, self.min_distance_, self.val_f_ = self._tune_decision(
+            probs, val_bounds, margin
+        )
+        self.calibrated_on_ = "validation split of the training data"
+
+    def _train_loop(
+        self,
+        net,
+        feats,
+        targets,
+        classes,
+        val_feats,
+        val_bounds,
+        epochs,
+        lr,
+        ckpt,
+        desc,
+        torch,
+        device,
+    ) -> dict:
+        """Train ``net`` in place; keeps the epoch with the best validation F."""
+        k = len(self.classes_)
+        opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=self.weight_decay)
+        n_batches = math.ceil(len(feats) / self.batch_size)
+        sched = torch.optim.lr_scheduler.OneCycleLR(
+            opt, max_lr=lr, total_steps=max(1, epochs * n_batches), pct_start=0.15
+        )
+        margin = self._margin()
         state = {"epoch": 0, "best_f": -1.0, "bad": 0, "best": None, "history": []}
-        ckpt = Path(self.checkpoint) if self.checkpoint else None
-        fingerprint = self._fingerprint(feats, Bm)
+        fingerprint = self._fingerprint(feats, [np.flatnonzero(t > 0.99) for t in targets])
         if ckpt is not None and ckpt.exists():
             state = self._resume(ckpt, fingerprint, net, opt, sched, state)
         bar = None
         if self.progress:
             from tqdm import tqdm
 
-            bar = tqdm(
-                total=self.epochs,
-                initial=state["epoch"],
-                desc=f"training {self.arch}",
-                unit="epoch",
-            )
+            bar = tqdm(total=epochs, initial=state["epoch"], desc=desc, unit="epoch")
         lengths = np.array([len(f) for f in feats])
+        all_idx = np.arange(len(feats))
         pos_w = torch.tensor(float(self.pos_weight), device=device)
-        for epoch in range(state["epoch"], self.epochs):
+        for epoch in range(state["epoch"], epochs):
             net.train()
             erng = np.random.default_rng([self.seed, epoch])
-            batches = self._batches(tr_idx, lengths, erng)
             total, count = 0.0, 0
-            for bi in batches:
+            for bi in self._batches(all_idx, lengths, erng):
                 xb, mb, yb, cb = self._collate(bi, feats, targets, classes, torch, device)
                 out = net(xb, mb)
-                logit = out[:, 0]
                 m = mb[:, 0]
                 bce = torch.nn.functional.binary_cross_entropy_with_logits(
-                    logit, yb, reduction="none", pos_weight=pos_w
+                    out[:, 0], yb, reduction="none", pos_weight=pos_w
                 )
                 loss = (bce * m).sum() / m.sum()
                 if k:
-                    ce = torch.nn.functional.cross_entropy(out[:, 1:], cb, reduction="none")
-                    loss = loss + self.label_weight * (ce * m).sum() / m.sum()
+                    cb = torch.where(m > 0, cb, torch.full_like(cb, -100))
+                    ce = torch.nn.functional.cross_entropy(
+                        out[:, 1:], cb, reduction="none", ignore_index=-100
+                    )
+                    n_lab = (cb != -100).sum()
+                    if int(n_lab) > 0:
+                        loss = loss + self.label_weight * ce.sum() / n_lab
                 opt.zero_grad()
                 loss.backward()
                 torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)
@@ -441,10 +628,10 @@ class NeuralSegmenter(Segmenter):
                 sched.step()
                 total += float(loss.detach()) * len(bi)
                 count += len(bi)
-            val_f = self._val_f(
-                net, [feats[i] for i in val_idx], [Bm[i] for i in val_idx], margin, torch, device
+            val_f = self._val_f(net, val_feats, val_bounds, margin, torch, device)
+            state["history"].append(
+                {"epoch": epoch, "loss": total / max(count, 1), "val_f": val_f, "stage": desc}
             )
-            state["history"].append({"epoch": epoch, "loss": total / max(count, 1), "val_f": val_f})
             if val_f > state["best_f"]:
                 state["best_f"], state["bad"] = val_f, 0
                 state["best"] = {k_: v.detach().cpu().clone() for k_, v in net.state_dict().items()}
@@ -463,13 +650,164 @@ class NeuralSegmenter(Segmenter):
         if state["best"] is not None:
             net.load_state_dict(state["best"])
         net.eval()
-        self.net_ = net
-        self.history_ = state["history"]
-        # decision settings on the validation split
-        probs = self._proba_feats(net, [feats[i] for i in val_idx], torch, device)
-        self.threshold_, self.min_distance_, self.val_f_ = self._tune_decision(
-            probs, [Bm[i] for i in val_idx], margin
+        return state
+
+    # ------------------------------------------------- recordings pipeline
+    def fit_recordings(self, recordings, indices=None, dt=None, n_stitched=None) -> NeuralSegmenter:
+        """Train on StitchMP tasks that follow some labelled recordings.
+
+        The paper's protocol, with the options of ``transfer`` (see
+        :mod:`probseg.transfer`): a library from the labelled segments of
+        the recordings at ``indices`` (a fold's training groups; nothing else
+        is read), ``stitched_n`` tasks stitched from it (``stats``, ``rest``,
+        ``augment``), training on them, then optionally ``finetune``
+        (``finetune_epochs`` epochs on augmented copies of the same
+        recordings mixed with stitched tasks) and ``calibrate`` (threshold
+        and minimum distance chosen on the recordings themselves instead of
+        the stitched validation split).
+
+        Parameters
+        ----------
+        recordings : RecordingSet
+            At one rate (``probseg.cli.resample_recordings``); Cartesian
+            positions, three columns.
+        indices : sequence of int, optional
+            Training recordings (default all).
+        dt : float, optional
+            Sampling period to assume when the recordings have none.
+        n_stitched : int, optional
+            Tasks to stitch; default the ``stitched_n`` setting.
+
+        Returns
+        -------
+        self
+        """
+        from ..transfer import AugmentConfig, augment, parse_transfer, stitch_like
+
+        self._validate()
+        opts = set(parse_transfer(self.transfer))
+        idx = list(range(len(recordings))) if indices is None else [int(i) for i in indices]
+        if not idx:
+            raise ValueError("fit_recordings needs at least one training recording")
+        d = recordings.recordings[idx[0]].data.shape[1]
+        if d != 3:
+            raise ValueError(
+                f"NeuralSegmenter reads Cartesian positions (3 columns); the recordings have {d} "
+                f"({recordings.dof_names}); use a Cartesian folder (or map joints through FK)"
+            )
+        dt_use = recordings.dt if recordings.dt is not None else dt
+        gen = stitch_like(
+            recordings,
+            idx,
+            n_tasks=int(n_stitched or self.stitched_n),
+            seed=self.seed,
+            options=opts,
+            dt=dt_use,
         )
+        self.fit(gen.X, gen.boundaries, gen.labels, dt=dt_use)
+        self.transfer_notes_ = list(gen.notes)
+        self.synthetic_val_f_ = self.val_f_
+        real_x = [np.asarray(recordings.recordings[i].data, dtype=np.float64) for i in idx]
+        real_b = [recordings.recordings[i].boundaries for i in idx]
+        real_l = [recordings.recordings[i].labels for i in idx]
+        if "finetune" in opts and self.finetune_epochs > 0:
+            torch, device = self._torch()
+            rng = np.random.default_rng(np.random.SeedSequence([self.seed, 3]))
+            acfg = AugmentConfig(noise=gen.stats.noise)
+            n_copies = max(1, int(n_stitched or self.stitched_n) // (2 * len(idx)))
+            fx, fb, fl = [], [], []
+            for x, b, lab in zip(real_x, real_b, real_l, strict=True):
+                for _ in range(n_copies):
+                    y, nb = augment(x, b, acfg, rng)
+                    if len(nb) == len(b):
+                        fx.append(y)
+                        fb.append(nb)
+                        fl.append(lab)
+            keep = rng.permutation(len(gen.X))[: len(fx)]
+            fx += [gen.X[i] for i in keep]
+            fb += [gen.boundaries[i] for i in keep]
+            fl += [gen.labels[i] for i in keep]
+            Xm, Bm = self._model_bounds(fx, fb, dt_use)
+            feats = self._feats(fx, dt_use)
+            targets, classes = self._targets(feats, Bm, fl)
+            vx, vb = self._model_bounds(real_x, real_b, dt_use)
+            state = self._train_loop(
+                self.net_,
+                feats,
+                targets,
+                classes,
+                self._feats(real_x, dt_use),
+                vb,
+                int(self.finetune_epochs),
+                self.lr / 3,
+                None,
+                "fine-tuning",
+                torch,
+                device,
+            )
+            self.history_ = self.history_ + state["history"]
+        if "decode" in opts:
+            self._set_grammar(real_l, real_b, [len(x) for x in real_x], dt_use)
+        if "calibrate" in opts and self.grammar_ is None:
+            self.calibrate(real_x, real_b, dt=dt_use)
+        return self
+
+    def _set_grammar(self, labels, boundaries, lengths, dt) -> None:
+        """Label sequences and shortest segments of labelled trajectories, for decoding."""
+        ratio = 1.0 if dt is None or self.model_dt_ is None else dt / self.model_dt_
+        index = {c: i for i, c in enumerate(self.classes_)}
+        counts: dict[tuple, int] = {}
+        shortest: dict[str, float] = {}
+        for lab, b, n in zip(labels, boundaries, lengths, strict=True):
+            seq = tuple(s for s in lab if s in index)
+            if seq:
+                counts[seq] = counts.get(seq, 0) + 1
+            edges = np.concatenate([[0], b, [n]])
+            for s_, d_ in zip(lab, np.diff(edges), strict=True):
+                shortest[s_] = min(shortest.get(s_, np.inf), float(d_) * ratio)
+        if not counts:
+            self.grammar_ = None
+            return
+        total = sum(counts.values())
+        self.grammar_ = {
+            "sequences": [list(q) for q in counts],
+            "log_prior": [float(np.log(c / total)) for c in counts.values()],
+            # half the shortest segment seen, so a shorter one is still possible
+            "min_len": [max(1, int(0.5 * shortest.get(c, 2.0))) for c in self.classes_],
+        }
+
+    def calibrate(self, X, boundaries, dt=None) -> NeuralSegmenter:
+        """Choose the threshold and minimum distance on labelled trajectories.
+
+        For real recordings the stitched validation split sets them badly:
+        the network's probabilities are lower and wider on real input. The
+        same grid as at fit time is searched (F at ``margin_s``).
+        """
+        self._check_fitted()
+        X0, _, _, _ = self._unpack(X, dt)
+        if boundaries is None or len(boundaries) != len(X0):
+            raise ValueError(
+                f"calibrate needs one boundary array per trajectory: {len(X0)} trajectories, "
+                f"{0 if boundaries is None else len(boundaries)} boundary arrays"
+            )
+        bounds = [
+            as_boundaries(b, len(x), f"boundaries[{i}]")
+            for i, (x, b) in enumerate(zip(X0, boundaries, strict=True))
+        ]
+        Xc, dt_used, mapping = self._prepare(X, dt)
+        if mapping is not None:
+            bounds = [
+                np.unique(np.clip(np.rint(b * mapping[0]).astype(np.int64), 1, len(x) - 1))
+                for b, x in zip(bounds, Xc, strict=True)
+            ]
+        torch, device = self._torch()
+        _, Bm = self._model_bounds(Xc, bounds, dt_used)
+        probs = self._proba_feats(self.net_, self._model_inputs(Xc, dt_used), torch, device)
+        self.threshold_, self.min_distance_, self.calibration_f_ = self._tune_decision(
+            probs, Bm, self.margin_samples_
+        )
+        self.calibrated_on_ = f"{len(Xc)} labelled trajectories (calibrate)"
+        return self
 
     def _fingerprint(self, feats, bounds) -> str:
         h = hashlib.sha256()
@@ -548,7 +886,7 @@ class NeuralSegmenter(Segmenter):
     def _collate(bi, feats, targets, classes, torch, device):
         t = max(len(feats[i]) for i in bi)
         b = len(bi)
-        x = np.zeros((b, _N_FEATURES, t), dtype=np.float32)
+        x = np.zeros((b, feats[bi[0]].shape[1], t), dtype=np.float32)
         m = np.zeros((b, 1, t), dtype=np.float32)
         y = np.zeros((b, t), dtype=np.float32)
         c = np.zeros((b, t), dtype=np.int64)
@@ -645,19 +983,35 @@ class NeuralSegmenter(Segmenter):
         outs = self._outputs(X, dt)
         r = self._scale_back(X, dt)
         res = []
+        grammar = getattr(self, "grammar_", None)
         for o, x in zip(outs, X, strict=True):
             p = 1.0 / (1.0 + np.exp(-o[0]))
-            b = peaks_to_boundaries(p, self.threshold_, self.min_distance_)
+            if grammar:
+                b = self._decode(o, grammar)
+            else:
+                b = peaks_to_boundaries(p, self.threshold_, self.min_distance_)
             if r != 1.0:
                 b = np.unique(np.rint(b / r).astype(np.int64))
             res.append(b[(b > 0) & (b < len(x))])
         return res
 
+    def _decode(self, o, grammar, with_sequence: bool = False):
+        logits = o[1:].astype(np.float64)
+        top = logits.max(axis=0, keepdims=True)
+        logp = logits - top - np.log(np.exp(logits - top).sum(axis=0, keepdims=True))
+        log_pb = -np.logaddexp(0.0, -o[0].astype(np.float64))  # log sigmoid
+        index = {c: i for i, c in enumerate(self.classes_)}
+        seqs = [[index[c] for c in q] for q in grammar["sequences"]]
+        b, q = decode_sequences(logp, log_pb, seqs, grammar["log_prior"], grammar["min_len"])
+        return (b, q) if with_sequence else b
+
     def predict_labels(self, X, dt=None) -> list[list[str]]:
         """Primitive name of every predicted segment (needs labels at fit time).
 
         Each segment of :meth:`predict`'s boundaries gets the primitive with the
-        highest mean log-probability of the classification head over its steps.
+        highest mean log-probability of the classification head over its steps;
+        with sequence decoding (``transfer`` option ``decode``) the segments get
+        the labels of the decoded sequence.
         """
         self._check_fitted()
         if not self.classes_:
@@ -667,7 +1021,13 @@ class NeuralSegmenter(Segmenter):
         X0, _, _, _ = self._unpack(X, dt)
         outs = self._outputs(Xc, dt_used)
         res = []
+        grammar = getattr(self, "grammar_", None)
         for o, b, x in zip(outs, bounds, X0, strict=True):
+            if grammar:
+                q = self._decode(o, grammar, with_sequence=True)[1]
+                if q >= 0 and len(grammar["sequences"][q]) == len(b) + 1:
+                    res.append(list(grammar["sequences"][q]))
+                    continue
             logits = o[1:]
             top = logits.max(axis=0, keepdims=True)
             logp = logits - top - np.log(np.exp(logits - top).sum(axis=0, keepdims=True))
@@ -708,7 +1068,13 @@ class NeuralSegmenter(Segmenter):
         js.pop("format_version")
         super()._set_state(js, rest)
         net = _build_net(
-            self.arch, _N_FEATURES, self.width, self.depth, self.kernel, n_classes, self.dropout
+            self.arch,
+            FEATURE_SETS[self.features],
+            self.width,
+            self.depth,
+            self.kernel,
+            n_classes,
+            self.dropout,
         )
         try:
             net.load_state_dict({k: torch.from_numpy(np.array(v)) for k, v in weights.items()})

@@ -1,0 +1,260 @@
+"""Synthetic-to-real ablation of the neural detector on labelled recordings.
+
+    python -m benchmarks.transfer --real ../shared/data/kuka_recordings/wiping \
+        --real ../shared/data/kuka_recordings/grating
+
+For every variant (a feature set and a subset of the ``transfer`` options of
+:class:`probseg.segmenters.neural.NeuralSegmenter`, see
+:mod:`probseg.transfer`) and every leave-one-group-out fold of each
+recordings folder, the detector is trained with ``fit_recordings`` on the
+fold's training recordings only and scored on the held-out group. Beside the
+real F-score the table gives the two synthetic figures that measure the gap:
+
+* ``syn val F``: F on the stitched validation split the training used;
+* ``syn test F``: F on 100 new tasks stitched from the same training
+  recordings with the same options and another seed (the library's own
+  held-out tasks).
+
+Margins as in ``benchmarks.compare``: 0.1 s (headline) and 0.25 s for data
+with a rate; 2 % and 4 % of the median segment length, in samples, without.
+For data without a rate every detector runs at the effective rate that makes
+the headline margin 0.1 s (as ``benchmarks.compare`` does).
+
+Each finished (variant, folder, fold) is appended to ``OUT/transfer_runs.jsonl``
+at once, and a rerun with the same settings skips what is there, so an
+interrupted run resumes. One torch / BLAS thread.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+VARIANTS = {
+    # name: (features, transfer options)
+    "paper": ("kinematic", "none"),
+    "stats": ("kinematic", "stats"),
+    "stats+rest": ("kinematic", "stats,rest"),
+    "stats+augment": ("kinematic", "stats,augment"),
+    "stats+speed": ("speed", "stats"),
+    "stats+calibrate": ("kinematic", "stats,calibrate"),
+    "stats+finetune": ("kinematic", "stats,finetune"),
+    "stats+decode": ("kinematic", "stats,decode"),
+    "all-decode": ("speed", "stats,rest,augment,calibrate,finetune"),
+    "all-finetune": ("speed", "stats,rest,augment,decode"),
+    "all": ("speed", "stats,rest,augment,finetune,decode"),
+}
+
+
+def _margins(recset):
+    from benchmarks.compare import median_segment_length
+
+    if recset.dt is not None:
+        return {"in_seconds": True, "values": [0.1, 0.25], "eff_dt": None}
+    med = median_segment_length(
+        [r.boundaries for r in recset.recordings], [r.n_steps for r in recset.recordings]
+    )
+    vals = [max(1, int(round(f * med))) for f in (0.02, 0.04)]
+    return {"in_seconds": False, "values": vals, "eff_dt": 0.1 / vals[0]}
+
+
+def _scores(truth, pred, margins, dts):
+    from probseg.metrics import f_score
+
+    out = {}
+    for m in margins["values"]:
+        if margins["in_seconds"]:
+            s = f_score(truth, pred, margin_s=m, dt=dts)
+            out[f"{m:g} s"] = (s.f, s.tp, s.fp, s.fn)
+        else:
+            s = f_score(truth, pred, margin=m)
+            out[f"{m} samples"] = (s.f, s.tp, s.fp, s.fn)
+    return out
+
+
+def run_fold(variant, folder, recset, fold, train_idx, test_idx, margins, params, seed):
+    from probseg.cli import resample_recordings
+    from probseg.segmenters.neural import NeuralSegmenter
+    from probseg.transfer import parse_transfer, stitch_like
+
+    feats, transfer = VARIANTS[variant]
+    train = resample_recordings(recset, train_idx)
+    model = NeuralSegmenter(features=feats, transfer=transfer, threads=1, seed=seed, **params)
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        model.fit_recordings(train, dt=margins["eff_dt"])
+        fit_s = time.perf_counter() - t0
+        # the library's own held-out tasks: same training recordings, same options
+        opts = [o for o in parse_transfer(transfer) if o in ("stats", "rest", "augment")]
+        syn = stitch_like(
+            train,
+            n_tasks=100,
+            seed=seed + 12345,
+            options=opts,
+            dt=train.dt if train.dt is not None else margins["eff_dt"],
+        )
+    syn_dt = train.dt if train.dt is not None else margins["eff_dt"]
+    syn_pred = model.predict(syn.X, dt=syn_dt)
+    dts = [recset.dt_of(i) if margins["eff_dt"] is None else margins["eff_dt"] for i in test_idx]
+    pred = [
+        model.predict([recset.recordings[i].data], dt=d)[0]
+        for i, d in zip(test_idx, dts, strict=True)
+    ]
+    truth = [recset.recordings[i].boundaries for i in test_idx]
+    syn_margins = dict(margins)
+    if not margins["in_seconds"]:
+        syn_margins = margins  # same sample margins on stitched tasks at the same rate
+    return {
+        "variant": variant,
+        "folder": folder,
+        "fold": fold,
+        "test": [recset.recordings[i].name for i in test_idx],
+        "fit_s": fit_s,
+        "syn_val_f": float(model.synthetic_val_f_),
+        "syn_test": _scores(
+            syn.boundaries,
+            syn_pred,
+            syn_margins,
+            syn_dt if margins["in_seconds"] else None,
+        ),
+        "real": _scores(truth, pred, margins, dts if margins["in_seconds"] else None),
+        "pred": [p.tolist() for p in pred],
+        "threshold": float(model.threshold_),
+        "min_distance": int(model.min_distance_),
+    }
+
+
+def _pool(rows, key):
+    """Micro F over folds from (f, tp, fp, fn) tuples."""
+    tp = sum(r[key][1] for r in rows)
+    fp = sum(r[key][2] for r in rows)
+    fn = sum(r[key][3] for r in rows)
+    p = tp / (tp + fp) if tp + fp else 1.0
+    r = tp / (tp + fn) if tp + fn else 1.0
+    return 2 * p * r / (p + r) if p + r else 0.0
+
+
+def table(runs, folders, variants) -> list[str]:
+    lines = []
+    for folder in folders:
+        fr = [r for r in runs if r["folder"] == folder]
+        if not fr:
+            continue
+        keys = list(fr[0]["real"].keys())
+        lines.append(f"\n### {folder}\n")
+        head = ["variant", "features", "transfer", "syn val F"]
+        head += [f"syn test F@{k}" for k in keys] + [f"real F@{k}" for k in keys]
+        head += ["gap (syn test - real) @" + keys[0], "fit [s/fold]"]
+        lines.append("| " + " | ".join(head) + " |")
+        lines.append("|" + "---|" * len(head))
+        for v in variants:
+            vr = [r for r in fr if r["variant"] == v]
+            if not vr:
+                continue
+            syn = [_pool([{"x": r["syn_test"][k]} for r in vr], "x") for k in keys]
+            real = [_pool([{"x": r["real"][k]} for r in vr], "x") for k in keys]
+            row = [
+                v,
+                VARIANTS[v][0],
+                VARIANTS[v][1],
+                f"{np.mean([r['syn_val_f'] for r in vr]):.3f}",
+            ]
+            row += [f"{x:.3f}" for x in syn] + [f"{x:.3f}" for x in real]
+            row += [f"{syn[0] - real[0]:+.3f}", f"{np.mean([r['fit_s'] for r in vr]):.0f}"]
+            lines.append("| " + " | ".join(row) + " |")
+    return lines
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.transfer", description=__doc__)
+    ap.add_argument("--real", action="append", required=True, metavar="PATH")
+    ap.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated")
+    ap.add_argument("--stitched-n", type=int, default=400)
+    ap.add_argument("--epochs", type=int, default=30)
+    ap.add_argument("--finetune-epochs", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="results/transfer")
+    ap.add_argument("--fresh", action="store_true", help="ignore earlier runs in OUT")
+    args = ap.parse_args(argv)
+    import torch
+    from tqdm import tqdm
+
+    from probseg.recordings import load_recordings
+
+    torch.set_num_threads(1)
+    variants = [v.strip() for v in args.variants.split(",") if v.strip()]
+    for v in variants:
+        if v not in VARIANTS:
+            print(
+                f"benchmarks.transfer: unknown variant {v!r}; known: {list(VARIANTS)}",
+                file=sys.stderr,
+            )
+            return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    log = out / "transfer_runs.jsonl"
+    params = {
+        "stitched_n": args.stitched_n,
+        "epochs": args.epochs,
+        "finetune_epochs": args.finetune_epochs,
+    }
+    setting = json.dumps({**params, "seed": args.seed}, sort_keys=True)
+    runs = []
+    if log.exists() and not args.fresh:
+        for line in log.read_text().splitlines():
+            try:
+                r = json.loads(line)
+            except json.JSONDecodeError:
+                continue  # a line cut by an interruption
+            if r.get("setting") == setting:
+                runs.append(r)
+    done = {(r["variant"], r["folder"], r["fold"]) for r in runs}
+    folders = []
+    jobs = []
+    for path in args.real:
+        if not Path(path).is_dir():
+            print(f"benchmarks.transfer: --real {path}: no such folder", file=sys.stderr)
+            return 2
+        recset = load_recordings(path)
+        name = Path(path).name
+        folders.append(name)
+        margins = _margins(recset)
+        for v in variants:
+            for k, (tr, te) in enumerate(recset.folds()):
+                if (v, name, k) not in done:
+                    jobs.append((v, name, recset, k, tr, te, margins))
+    t0 = time.perf_counter()
+    for v, name, recset, k, tr, te, margins in tqdm(jobs, desc="variant x fold", unit="fold"):
+        r = run_fold(v, name, recset, k, tr, te, margins, params, args.seed)
+        r["setting"] = setting
+        runs.append(r)
+        with open(log, "a") as fh:
+            fh.write(json.dumps(r) + "\n")
+    cmd = argv if argv is not None else sys.argv[1:]
+    lines = [
+        "# Synthetic-to-real ablation of the neural detector",
+        "",
+        f"- command: `python -m benchmarks.transfer {' '.join(cmd)}`",
+        f"- settings: {setting}; torch threads 1, "
+        f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}",
+        f"- this run: {len(jobs)} folds trained in {time.perf_counter() - t0:.0f} s "
+        f"({len(runs) - len(jobs)} taken from {log})",
+        "- F pooled (micro) over the held-out groups of all folds; syn val F: mean over folds",
+    ]
+    lines += table(runs, folders, variants)
+    text = "\n".join(lines) + "\n"
+    (out / "transfer.md").write_text(text)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,579 @@
+"""From labelled recordings to stitched training data that look like them.
+
+A detector trained on StitchMP tasks meets real recordings that differ from
+ProMP samples: the recordings follow one task structure (reach, work,
+retract), rest before and after moving, carry sensor noise and are performed
+at another speed each time. This module builds, from the *training*
+recordings of a fold only, stitched tasks that follow their statistics, plus
+the augmentations that cover what the library cannot:
+
+``stats``
+    Label sequences drawn from the training recordings' own sequences and
+    durations from a log-normal fitted to each label's segment durations
+    (instead of Algorithm 1's random walk and uniform durations).
+``rest``
+    Rests cut off the demonstrations before the ProMPs are fitted, and rests
+    with the recordings' durations and measured sensor noise put back at the
+    task's start and end, so a rest looks like a resting hand and not like
+    the flat start of a ProMP mean.
+``augment``
+    A smooth random time warp, a global speed factor, amplitude scaling per
+    axis, a rotation about the last axis (vertical for x y z) and a tilt
+    about a horizontal one (the same movement on a tilted surface), an
+    offset of the workspace and white noise at the level measured in the
+    recordings.
+``decode``
+    (used by the neural detector) boundaries decoded from the per-step label
+    probabilities under the label sequences of the training recordings
+    (:func:`probseg.segmenters.neural.decode_sequences`), instead of peaks of
+    the boundary probability above a threshold.
+
+:func:`recording_statistics` measures what the options use;
+:func:`stitch_like` generates the tasks; :func:`augment` is applied to any
+labelled trajectories (also to the recordings themselves when a detector is
+fine-tuned on them).
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = [
+    "TRANSFER_OPTIONS",
+    "AugmentConfig",
+    "RecordingStatistics",
+    "augment",
+    "auto_n_basis",
+    "parse_transfer",
+    "recording_statistics",
+    "stitch_like",
+    "trim_rests",
+]
+
+#: named options of the recordings pipeline (see the module docstring and
+#: :class:`probseg.segmenters.neural.NeuralSegmenter`)
+TRANSFER_OPTIONS = ("stats", "rest", "augment", "calibrate", "finetune", "decode")
+
+
+def parse_transfer(text) -> tuple[str, ...]:
+    """``"stats,rest"`` / ``"all"`` / ``"none"`` / a sequence -> sorted option tuple."""
+    if text is None:
+        return ()
+    if isinstance(text, str):
+        items = [s.strip() for s in text.split(",") if s.strip()]
+    else:
+        items = [str(s).strip() for s in text]
+    out: set[str] = set()
+    for it in items:
+        if it == "all":
+            out |= set(TRANSFER_OPTIONS)
+        elif it == "none":
+            continue
+        elif it in TRANSFER_OPTIONS:
+            out.add(it)
+        else:
+            raise ValueError(
+                f"transfer option {it!r} is unknown; expected a comma-separated subset of "
+                f"{TRANSFER_OPTIONS}, 'all' or 'none'"
+            )
+    return tuple(o for o in TRANSFER_OPTIONS if o in out)
+
+
+# ------------------------------------------------------------------- rests
+def _speed(x: np.ndarray) -> np.ndarray:
+    v = np.gradient(x, axis=0) if len(x) > 1 else np.zeros_like(x)
+    return np.linalg.norm(v, axis=1)
+
+
+def _smooth(s: np.ndarray, w: int) -> np.ndarray:
+    if w <= 1 or len(s) < w:
+        return s
+    k = np.ones(w) / w
+    return np.convolve(np.pad(s, (w // 2, w - 1 - w // 2), mode="edge"), k, mode="valid")
+
+
+def rest_mask(x: np.ndarray, rel: float = 0.05, smooth: int = 9) -> np.ndarray:
+    """Samples at rest: smoothed speed below ``rel`` x the 95th-percentile speed."""
+    s = _smooth(_speed(np.asarray(x, dtype=np.float64)), smooth)
+    top = np.percentile(s, 95) if len(s) else 0.0
+    if top <= 0:
+        return np.ones(len(s), dtype=bool)
+    return s < rel * top
+
+
+def trim_rests(x: np.ndarray, min_keep: int, rel: float = 0.05) -> tuple[int, int]:
+    """``(head, tail)``: rest samples at the start and end of ``x``.
+
+    At least ``min_keep`` samples are left in between.
+    """
+    m = rest_mask(x, rel)
+    n = len(x)
+    head = int(np.argmin(m)) if not m.all() else n
+    tail = int(np.argmin(m[::-1])) if not m.all() else n
+    if n - head - tail < min_keep:
+        excess = min_keep - (n - head - tail)
+        cut_h = min(head, (excess + 1) // 2)
+        cut_t = min(tail, excess - cut_h)
+        head, tail = head - cut_h, tail - cut_t
+        if n - head - tail < min_keep:
+            head = max(0, n - tail - min_keep)
+    return max(0, head), max(0, tail)
+
+
+# -------------------------------------------------------------- statistics
+@dataclass
+class RecordingStatistics:
+    """What the training recordings of a fold look like.
+
+    Attributes
+    ----------
+    sequences : list of list of str
+        Label sequence of every recording.
+    durations : dict of str to ndarray
+        Segment durations per label (samples at ``dt``).
+    head_rests, tail_rests : ndarray
+        Rest samples at the start / end of every recording.
+    noise : float
+        Sensor noise (standard deviation per axis) measured in the rests,
+        from the median absolute deviation of successive differences (robust
+        to the slow drift of a hand coming to rest).
+    speed_p95 : float
+        95th-percentile speed (units per sample).
+    dt : float or None
+    """
+
+    sequences: list[list[str]]
+    durations: dict[str, np.ndarray]
+    head_rests: np.ndarray
+    tail_rests: np.ndarray
+    noise: float
+    speed_p95: float
+    dt: float | None = None
+
+    def log_normal(self, label: str) -> tuple[float, float]:
+        """``(mu, sigma)`` of the log duration of ``label`` (sigma floored at 0.1)."""
+        d = np.log(np.maximum(self.durations[label], 2.0))
+        sig = float(d.std(ddof=1)) if len(d) > 1 else 0.2
+        return float(d.mean()), max(sig, 0.1)
+
+
+def recording_statistics(recordings, indices=None) -> RecordingStatistics:
+    """Measure :class:`RecordingStatistics` on some recordings (a fold's training side).
+
+    Parameters
+    ----------
+    recordings : RecordingSet
+    indices : sequence of int, optional
+        Default all.
+    """
+    recs = recordings.recordings
+    idx = range(len(recs)) if indices is None else [int(i) for i in indices]
+    if len(idx) == 0:
+        raise ValueError("recording_statistics needs at least one recording; indices is empty")
+    seqs, durs, heads, tails, resid, p95 = [], {}, [], [], [], []
+    for i in idx:
+        r = recs[i]
+        seqs.append([lab for _s, _e, lab in r.segments])
+        for s, e, lab in r.segments:
+            durs.setdefault(lab, []).append(e - s)
+        h, t = trim_rests(r.data, min_keep=min(len(r.data), 8))
+        heads.append(h)
+        tails.append(t)
+        mask = rest_mask(r.data)
+        x = np.asarray(r.data, dtype=np.float64)
+        if mask.sum() >= 20:
+            # successive differences inside rests: 2 sigma^2 for white noise, and
+            # a slow drift barely moves their median absolute deviation
+            m2 = mask[1:] & mask[:-1]
+            resid.append(np.diff(x, axis=0)[m2])
+        p95.append(np.percentile(_speed(x), 95))
+    noise = 0.0
+    if resid:
+        dif = np.concatenate(resid)
+        mad = np.median(np.abs(dif - np.median(dif, axis=0)), axis=0)
+        noise = float(np.mean(1.4826 * mad / np.sqrt(2.0)))
+    return RecordingStatistics(
+        seqs,
+        {k: np.asarray(v, dtype=np.float64) for k, v in durs.items()},
+        np.asarray(heads, dtype=np.int64),
+        np.asarray(tails, dtype=np.int64),
+        noise,
+        float(np.median(p95)),
+        recordings.dt,
+    )
+
+
+# ------------------------------------------------------------ augmentation
+@dataclass
+class AugmentConfig:
+    """Random changes applied to a labelled trajectory (see :func:`augment`).
+
+    Attributes
+    ----------
+    warp : float
+        Strength of the smooth time warp: the log of the local playback rate
+        is a smooth random curve with this standard deviation.
+    speed : (float, float)
+        Global playback-speed factor, drawn log-uniformly (``> 1`` shortens).
+    amplitude : (float, float)
+        Scale of each axis about the trajectory's mean, drawn uniformly.
+    rotation_deg : float
+        Rotation about the last axis (the vertical of x y z), uniform in
+        ``±rotation_deg``; only for three or more axes.
+    tilt_deg : float
+        Rotation about a random horizontal axis, uniform in ``±tilt_deg``:
+        the same movement on a tilted surface (three axes only).
+    offset : float
+        Standard deviation of a constant shift of every axis (data units).
+    noise : float
+        Standard deviation of white noise added to every sample (data units).
+    """
+
+    warp: float = 0.15
+    speed: tuple[float, float] = (0.8, 1.25)
+    amplitude: tuple[float, float] = (0.85, 1.15)
+    rotation_deg: float = 10.0
+    tilt_deg: float = 30.0
+    offset: float = 0.02
+    noise: float = 0.0
+
+    def validate(self) -> AugmentConfig:
+        if not (np.isfinite(self.warp) and self.warp >= 0):
+            raise ValueError(f"warp must be >= 0; got {self.warp}")
+        for name in ("speed", "amplitude"):
+            lo, hi = getattr(self, name)
+            if not (0 < lo <= hi):
+                raise ValueError(f"{name} must satisfy 0 < min <= max; got {(lo, hi)}")
+        for name in ("rotation_deg", "tilt_deg", "offset", "noise"):
+            v = getattr(self, name)
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"{name} must be >= 0; got {v}")
+        return self
+
+
+def _time_map(n: int, cfg: AugmentConfig, rng) -> np.ndarray:
+    """New time of every original sample (monotone, starts at 0)."""
+    speed = float(np.exp(rng.uniform(np.log(cfg.speed[0]), np.log(cfg.speed[1]))))
+    if cfg.warp > 0 and n > 2:
+        # smooth log-rate: a few random Fourier components
+        t = np.linspace(0.0, 1.0, n - 1)
+        k = np.arange(1, 5)
+        a = rng.standard_normal(len(k)) / np.sqrt(len(k))
+        ph = rng.uniform(0, 2 * np.pi, len(k))
+        waves = np.sin(np.pi * k[None, :] * t[:, None] + ph)
+        lograte = cfg.warp * (a[None, :] * waves).sum(axis=1)
+    else:
+        lograte = np.zeros(max(n - 1, 0))
+    step = np.exp(lograte) / speed
+    return np.concatenate([[0.0], np.cumsum(step)])
+
+
+def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rotation matrix about a unit ``axis`` (Rodrigues)."""
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
+
+
+def augment(
+    x: np.ndarray, boundaries: np.ndarray, cfg: AugmentConfig, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """One random variant of a labelled trajectory.
+
+    Parameters
+    ----------
+    x : ndarray, shape (T, D)
+    boundaries : ndarray of int
+        Interior boundaries of ``x``.
+    cfg : AugmentConfig
+    rng : numpy Generator
+
+    Returns
+    -------
+    (ndarray of shape (T', D), ndarray of int)
+        The variant and its boundaries; segments keep their order and count
+        (a boundary the warp would merge with its neighbour is kept one
+        sample apart).
+    """
+    cfg.validate()
+    x = np.asarray(x, dtype=np.float64)
+    b = np.asarray(boundaries, dtype=np.int64)
+    n, d = x.shape
+    tm = _time_map(n, cfg, rng)
+    m = max(2, int(np.floor(tm[-1])) + 1)
+    grid = np.arange(m, dtype=np.float64)
+    y = np.stack([np.interp(grid, tm, x[:, j]) for j in range(d)], axis=1)
+    nb = np.rint(np.interp(b.astype(np.float64), np.arange(n), tm)).astype(np.int64)
+    for i in range(1, len(nb)):  # keep every segment at least one sample long
+        nb[i] = max(nb[i], nb[i - 1] + 1)
+    nb = np.clip(nb, 1, m - 1)
+    centre = y.mean(axis=0)
+    y = (y - centre) * rng.uniform(cfg.amplitude[0], cfg.amplitude[1], d)
+    if d >= 3 and cfg.rotation_deg > 0:
+        a = np.deg2rad(rng.uniform(-cfg.rotation_deg, cfg.rotation_deg))
+        c, s = np.cos(a), np.sin(a)
+        y[:, :2] = y[:, :2] @ np.array([[c, s], [-s, c]])
+    if d == 3 and cfg.tilt_deg > 0:
+        phi = rng.uniform(0, 2 * np.pi)
+        axis = np.array([np.cos(phi), np.sin(phi), 0.0])
+        y = y @ _rotation(axis, np.deg2rad(rng.uniform(-cfg.tilt_deg, cfg.tilt_deg))).T
+    y = y + centre + cfg.offset * rng.standard_normal(d)
+    if cfg.noise > 0:
+        y = y + cfg.noise * rng.standard_normal(y.shape)
+    return y, np.unique(nb)
+
+
+# ----------------------------------------------------------------- stitching
+@dataclass
+class _Rests:
+    heads: np.ndarray
+    tails: np.ndarray
+    noise: float
+
+
+#: ``n_basis="auto"``: one basis function per this many samples of a label's
+#: median segment, clipped to AUTO_BASIS_RANGE (a periodic primitive with
+#: several cycles needs several basis functions per cycle)
+AUTO_SAMPLES_PER_BASIS = 12
+AUTO_BASIS_RANGE = (20, 80)
+
+
+def auto_n_basis(durations: dict[str, np.ndarray]) -> dict[str, int]:
+    """Basis count per label for ``n_basis="auto"`` (see :data:`AUTO_SAMPLES_PER_BASIS`)."""
+    lo, hi = AUTO_BASIS_RANGE
+    return {
+        k: int(np.clip(round(np.median(v) / AUTO_SAMPLES_PER_BASIS), lo, hi))
+        for k, v in durations.items()
+    }
+
+
+def _library(
+    recordings, indices, stats: RecordingStatistics, rest: bool, n_basis, dt, sequences_given
+):
+    from .library import PrimitiveLibrary
+
+    if n_basis == "auto":
+        n_basis = auto_n_basis(stats.durations)
+    elif isinstance(n_basis, str) or int(n_basis) != n_basis or n_basis < 2:
+        raise ValueError(f"n_basis must be an integer >= 2 or 'auto'; got {n_basis!r}")
+    nb_of = (lambda lab: n_basis[lab]) if isinstance(n_basis, dict) else (lambda lab: n_basis)
+    recs = recordings.recordings
+    demos: dict[str, list[np.ndarray]] = {}
+    for i in indices:
+        r = recs[i]
+        n_seg = len(r.segments)
+        for j, (s, e, lab) in enumerate(r.segments):
+            seg = np.asarray(r.data[s:e], dtype=np.float64)
+            if rest and (j == 0 or j == n_seg - 1):
+                h, t = trim_rests(seg, min_keep=max(nb_of(lab), len(seg) // 3))
+                if j == 0 and h:
+                    seg = seg[h:]
+                if j == n_seg - 1 and t:
+                    seg = seg[: len(seg) - t]
+            if len(seg) < nb_of(lab):
+                continue  # reported below when a label ends up with too few
+            demos.setdefault(lab, []).append(seg)
+    for lab in [k for k, v in demos.items() if len(v) < 2]:
+        warnings.warn(
+            f"label {lab!r} has {len(demos[lab])} usable training segment(s) (at least 2 "
+            f"of {nb_of(lab)}+ samples are needed); it is left out of the library",
+            stacklevel=3,
+        )
+        del demos[lab]
+    if not demos:
+        raise ValueError(
+            "no label of the training recordings has two segments long enough for a ProMP "
+            f"(n_basis={n_basis}); no library can be built"
+        )
+    if isinstance(n_basis, dict):
+        n_basis = {k: v for k, v in n_basis.items() if k in demos}
+
+    def build(threshold):
+        return PrimitiveLibrary(
+            demos,
+            space=recordings.space,
+            dof_names=recordings.dof_names,
+            dt=dt,
+            n_basis=n_basis,
+            threshold=threshold,
+            source="training recordings",
+        )
+
+    ends = np.array([d[-1] for v in demos.values() for d in v])
+    starts = np.array([d[0] for v in demos.values() for d in v])
+    everything = 1.0 + 2.0 * float(np.linalg.norm(ends[:, None] - starts[None], axis=-1).max())
+    if sequences_given:
+        # the sequences come from the recordings: the graph is not walked
+        return build(everything)
+    try:
+        return build(None)
+    except ValueError as exc:
+        if "no successor" not in str(exc):
+            raise
+        warnings.warn(
+            f"{exc}; every transition is allowed instead (the last phase of a recording "
+            "has no natural successor)",
+            stacklevel=3,
+        )
+        return build(everything)
+
+
+@dataclass
+class StitchLikeResult:
+    """Output of :func:`stitch_like`: trajectories, boundaries and labels."""
+
+    X: list[np.ndarray]
+    boundaries: list[np.ndarray]
+    labels: list[list[str]]
+    library: object
+    stats: RecordingStatistics
+    notes: list[str] = field(default_factory=list)
+
+
+def stitch_like(
+    recordings,
+    indices=None,
+    n_tasks: int = 400,
+    seed: int = 0,
+    options=("stats", "rest", "augment"),
+    n_basis: int | str = "auto",
+    dt: float | None = None,
+    augment_config: AugmentConfig | None = None,
+) -> StitchLikeResult:
+    """Stitched tasks from a library of some recordings' labelled segments.
+
+    Parameters
+    ----------
+    recordings : RecordingSet
+        All at one rate (see :func:`probseg.cli.resample_recordings`).
+    indices : sequence of int, optional
+        The training recordings (default all). Nothing else is looked at.
+    n_tasks : int
+    seed : int
+    options : str or sequence
+        Subset of ``stats``, ``rest``, ``augment`` (see the module docstring;
+        other options of :data:`TRANSFER_OPTIONS` are ignored here). Without
+        ``stats`` the tasks follow Algorithm 1 (graph walk of 3-5
+        primitives, uniform durations).
+    n_basis : int or "auto"
+        Basis functions per ProMP; ``"auto"`` scales them with each label's
+        median segment length (:func:`auto_n_basis`).
+    dt : float, optional
+        Sampling period to assume (for recordings without one).
+    augment_config : AugmentConfig, optional
+        Default: :class:`AugmentConfig` with the noise measured in the
+        recordings.
+    """
+    from .stitch import StitchConfig, stitch
+
+    opts = set(parse_transfer(options))
+    idx = list(range(len(recordings))) if indices is None else [int(i) for i in indices]
+    if not idx:
+        raise ValueError("stitch_like needs at least one training recording; indices is empty")
+    if int(n_tasks) != n_tasks or n_tasks < 1:
+        raise ValueError(f"n_tasks must be a positive integer; got {n_tasks}")
+    dt = recordings.dt if dt is None else float(dt)
+    stats = recording_statistics(recordings, idx)
+    lib = _library(recordings, idx, stats, "rest" in opts, n_basis, dt, "stats" in opts)
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 7]))
+    notes = []
+    if "stats" in opts:
+        known = set(lib.names)
+        seqs = [[s for s in q if s in known] for q in stats.sequences]
+        seqs = [q for q in seqs if q]
+        if not seqs:
+            raise ValueError("no training recording has a label that made it into the library")
+        X, B, L = [], [], []
+        # tasks one plan at a time through the generator's own sampler, with the
+        # sequence and durations fixed here
+        from .stitch import _Model
+
+        cfg = StitchConfig(regime="rest").validate(lib)
+        model = _Model(lib, cfg)
+        plan_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 11]))
+        for _ in range(int(n_tasks)):
+            q = seqs[int(plan_rng.integers(len(seqs)))]
+            durs = []
+            for lab in q:
+                mu, sig = stats.log_normal(lab)
+                lo = max(lib.n_basis_of(lab), 2)
+                durs.append(max(lo, int(round(np.exp(mu + sig * plan_rng.standard_normal())))))
+            x, b = _sample_task(model, lib, [lib.index(s) for s in q], durs, plan_rng)
+            X.append(x)
+            B.append(b)
+            L.append(list(q))
+    else:
+        ds = stitch(lib, int(n_tasks), seed=int(seed), config=StitchConfig(regime="rest"))
+        view = "cartesian"
+        X = [np.asarray(ds[i][view], dtype=np.float64) for i in range(len(ds))]
+        B = [np.asarray(b, dtype=np.int64) for b in ds.boundaries]
+        L = [list(lab) for lab in ds.labels]
+    if "rest" in opts:
+        X, B = _add_rests(X, B, stats, rng)
+    if "augment" in opts:
+        acfg = augment_config or AugmentConfig(noise=stats.noise)
+        out = [augment(x, b, acfg, rng) for x, b in zip(X, B, strict=True)]
+        X = [o[0] for o in out]
+        B = [o[1] for o in out]
+    elif stats.noise > 0:
+        notes.append("no augmentation: stitched tasks carry no sensor noise")
+    return StitchLikeResult(X, B, L, lib, stats, notes)
+
+
+def _sample_task(model, lib, seq: list[int], durs: list[int], rng):
+    """One task with a fixed primitive sequence and durations (rest regime)."""
+    k_seq = np.asarray(seq)
+    steps = np.asarray(durs, dtype=np.int64)
+    n = len(seq)
+    d = lib.n_dofs
+    eps = rng.standard_normal((n + 1, d))
+    starts = np.empty((n, d))
+    ends = np.empty((n, d))
+    starts[0] = model.start_mean[k_seq[0]] + model.start_chol[k_seq[0]] @ eps[0]
+    for i in range(1, n):
+        a, b = k_seq[i - 1], k_seq[i]
+        # junction law of a -> b (also for pairs the graph would not join)
+        pe = np.linalg.inv(model.end_chol[a] @ model.end_chol[a].T)
+        ps = np.linalg.inv(model.start_chol[b] @ model.start_chol[b].T)
+        cov = np.linalg.inv(pe + ps)
+        cov = 0.5 * (cov + cov.T)
+        mean = cov @ (pe @ model.end_mean[a] + ps @ model.start_mean[b])
+        starts[i] = mean + np.linalg.cholesky(cov) @ eps[i]
+        ends[i - 1] = starts[i]
+    ends[-1] = model.end_mean[k_seq[-1]] + model.end_chol[k_seq[-1]] @ eps[n]
+    plan = {
+        "seqs": [k_seq],
+        "steps": [steps],
+        "overlaps": [np.ones(n - 1, dtype=np.int64)],
+        "all_seq": k_seq,
+        "all_steps": steps,
+        "starts": starts,
+        "ends": ends,
+        "n_per": np.array([n]),
+    }
+    pieces = model.sample_pieces(plan, rng)
+    tasks, bounds, _ = model.assemble(plan, pieces)
+    kin = lib.kinematics()
+    return np.asarray(kin.forward(tasks[0]), dtype=np.float64), bounds[0]
+
+
+def _add_rests(X, B, stats: RecordingStatistics, rng):
+    """Rests of the recordings' lengths at the start and end, with their noise."""
+    out_x, out_b = [], []
+    for x, b in zip(X, B, strict=True):
+        h = int(stats.head_rests[rng.integers(len(stats.head_rests))])
+        t = int(stats.tail_rests[rng.integers(len(stats.tail_rests))])
+        h = int(round(h * rng.uniform(0.6, 1.4)))
+        t = int(round(t * rng.uniform(0.6, 1.4)))
+        parts = [np.repeat(x[:1], h, axis=0), x, np.repeat(x[-1:], t, axis=0)]
+        y = np.concatenate(parts, axis=0)
+        if stats.noise > 0 and (h or t):
+            m = np.zeros(len(y), dtype=bool)
+            m[:h] = True
+            m[len(y) - t :] = True
+            y[m] += stats.noise * rng.standard_normal((int(m.sum()), y.shape[1]))
+        out_x.append(y)
+        out_b.append(np.asarray(b, dtype=np.int64) + h)
+    return out_x, out_b

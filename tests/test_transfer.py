@@ -1,0 +1,349 @@
+"""probseg.transfer: recording statistics, augmentation, stitched look-alike tasks,
+and the neural detector's recordings pipeline (fit_recordings, calibrate)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from probseg.recordings import Recording, RecordingSet
+from probseg.transfer import (
+    AugmentConfig,
+    augment,
+    parse_transfer,
+    recording_statistics,
+    stitch_like,
+    trim_rests,
+)
+
+DT = 0.02
+
+
+def _min_jerk(a, b, n):
+    s = np.linspace(0.0, 1.0, n)[:, None]
+    return a + (b - a) * (10 * s**3 - 15 * s**4 + 6 * s**5)
+
+
+def _recording(i, rng, noise=1e-4, head=30, tail=20, extra_label=None):
+    """Rest, reach, oscillation, retract, rest: three labels like a wiping task."""
+    home = np.array([0.5, 0.0, 0.4]) + 0.01 * rng.standard_normal(3)
+    table = np.array([0.6, 0.1, 0.1]) + 0.01 * rng.standard_normal(3)
+    n_osc = int(rng.integers(100, 140))
+    t = np.arange(n_osc) * DT
+    f = rng.uniform(0.9, 1.1)
+    osc = table + 0.05 * np.stack(
+        [np.sin(2 * np.pi * f * t), 1 - np.cos(2 * np.pi * f * t), 0 * t], axis=1
+    )
+    reach = _min_jerk(home, table, int(rng.integers(50, 70)))
+    back = _min_jerk(osc[-1], home, int(rng.integers(50, 70)))
+    parts = [np.repeat(home[None], head, 0), reach, osc, back, np.repeat(home[None], tail, 0)]
+    x = np.concatenate(parts)
+    x = x + noise * rng.standard_normal(x.shape)
+    b = [head + len(reach), head + len(reach) + n_osc]
+    labels = ["reach", "wipe", "retract"]
+    if extra_label is not None:
+        b.append(len(x) - tail)
+        labels.append(extra_label)
+    return Recording.from_boundaries(f"rec{i}", x, b, labels, group=f"g{i}")
+
+
+@pytest.fixture(scope="module")
+def recset():
+    rng = np.random.default_rng(5)
+    return RecordingSet([_recording(i, rng) for i in range(4)], DT, "cartesian", ["x", "y", "z"])
+
+
+def test_parse_transfer():
+    assert parse_transfer("none") == ()
+    assert parse_transfer(None) == ()
+    assert parse_transfer("all") == (
+        "stats",
+        "rest",
+        "augment",
+        "calibrate",
+        "finetune",
+        "decode",
+    )
+    assert parse_transfer("calibrate, stats") == ("stats", "calibrate")
+    with pytest.raises(ValueError, match="'warp' is unknown"):
+        parse_transfer("stats,warp")
+
+
+def test_trim_rests_finds_head_and_tail():
+    rng = np.random.default_rng(0)
+    x = np.concatenate(
+        [np.zeros((40, 3)), _min_jerk(np.zeros(3), np.ones(3), 100), np.ones((25, 3))]
+    )
+    x = x + 1e-6 * rng.standard_normal(x.shape)
+    h, t = trim_rests(x, min_keep=10)
+    # the min-jerk profile starts and ends slowly: the rests are found to within
+    # the few slow samples of the movement
+    assert 40 <= h <= 52 and 25 <= t <= 37
+    # never more than the data allows
+    h, t = trim_rests(np.zeros((30, 2)), min_keep=10)
+    assert 30 - h - t >= 10
+
+
+def test_statistics_measure_noise_rests_and_sequences(recset):
+    st = recording_statistics(recset, [0, 1, 2])
+    assert st.sequences == [["reach", "wipe", "retract"]] * 3
+    assert set(st.durations) == {"reach", "wipe", "retract"}
+    assert all(len(v) == 3 for v in st.durations.values())
+    # white noise of 1e-4 per axis
+    assert 0.85e-4 < st.noise < 1.15e-4
+    assert np.all(st.head_rests >= 28) and np.all(st.head_rests <= 40)
+    with pytest.raises(ValueError, match="indices is empty"):
+        recording_statistics(recset, [])
+
+
+def test_augment_identity_and_exact_speed_change():
+    rng = np.random.default_rng(1)
+    x = np.cumsum(rng.standard_normal((200, 3)), axis=0)
+    b = np.array([50, 120])
+    ident = AugmentConfig(
+        warp=0, speed=(1, 1), amplitude=(1, 1), rotation_deg=0, tilt_deg=0, offset=0, noise=0
+    )
+    y, nb = augment(x, b, ident, np.random.default_rng(0))
+    np.testing.assert_allclose(y, x, atol=1e-12)
+    np.testing.assert_array_equal(nb, b)
+    # twice as fast: half the samples, boundaries at half the index, same path
+    fast = AugmentConfig(
+        warp=0, speed=(2, 2), amplitude=(1, 1), rotation_deg=0, tilt_deg=0, offset=0
+    )
+    y, nb = augment(x, b, fast, np.random.default_rng(0))
+    assert len(y) == 100
+    np.testing.assert_array_equal(nb, b // 2)
+    np.testing.assert_allclose(y, x[::2], atol=1e-9)
+
+
+def test_augment_keeps_segments_and_their_content():
+    rng = np.random.default_rng(2)
+    # piecewise-constant signal: the value says which segment a sample is in
+    b = np.array([60, 61, 150])
+    x = np.repeat(np.arange(4.0), np.diff(np.concatenate([[0], b, [220]])))[:, None] * np.ones(3)
+    cfg = AugmentConfig(
+        warp=0.3, speed=(0.7, 1.4), amplitude=(1, 1), rotation_deg=0, tilt_deg=0, offset=0
+    )
+    for _ in range(20):
+        y, nb = augment(x, b, cfg, rng)
+        assert len(nb) == len(b) and np.all(np.diff(nb) >= 1)
+        edges = np.concatenate([[0], nb, [len(y)]])
+        for k in range(len(nb) + 1):
+            mid = (edges[k] + edges[k + 1]) // 2
+            if edges[k + 1] - edges[k] > 2:
+                assert abs(y[mid, 0] - k) < 1e-9
+    with pytest.raises(ValueError, match="speed"):
+        augment(x, b, AugmentConfig(speed=(2, 1)), rng)
+
+
+def test_augment_rotation_is_rigid_about_the_vertical():
+    rng = np.random.default_rng(3)
+    x = rng.standard_normal((80, 3))
+    cfg = AugmentConfig(
+        warp=0, speed=(1, 1), amplitude=(1, 1), rotation_deg=30, tilt_deg=0, offset=0
+    )
+    y, _ = augment(x, np.array([40]), cfg, rng)
+    xc, yc = x - x.mean(0), y - y.mean(0)
+    np.testing.assert_allclose(np.linalg.norm(yc[:, :2], axis=1), np.linalg.norm(xc[:, :2], axis=1))
+    np.testing.assert_allclose(yc[:, 2], xc[:, 2], atol=1e-12)
+    # a tilt is rigid too: all pairwise distances are kept
+    cfg = AugmentConfig(warp=0, speed=(1, 1), amplitude=(1, 1), rotation_deg=0, tilt_deg=40)
+    cfg.offset = 0.0
+    y, _ = augment(x, np.array([40]), cfg, rng)
+    dx = np.linalg.norm(x[:, None] - x[None], axis=-1)
+    dy = np.linalg.norm(y[:, None] - y[None], axis=-1)
+    np.testing.assert_allclose(dy, dx, atol=1e-9)
+    assert not np.allclose(y[:, 2] - y[:, 2].mean(), xc[:, 2])
+
+
+@pytest.mark.parametrize("options", ["none", "stats", "stats,rest,augment"])
+def test_stitch_like_follows_the_training_recordings(recset, options):
+    out = stitch_like(recset, [0, 1, 2], n_tasks=12, seed=3, options=options, n_basis=12)
+    assert len(out.X) == len(out.boundaries) == len(out.labels) == 12
+    for x, b, lab in zip(out.X, out.boundaries, out.labels, strict=True):
+        assert x.shape[1] == 3 and np.isfinite(x).all()
+        assert len(lab) == len(b) + 1
+        assert np.all(np.diff(b) > 0) and b[0] > 0 and b[-1] < len(x)
+        if "stats" in options:
+            assert lab == ["reach", "wipe", "retract"]
+    again = stitch_like(recset, [0, 1, 2], n_tasks=12, seed=3, options=options, n_basis=12)
+    for a, c in zip(out.X, again.X, strict=True):
+        np.testing.assert_array_equal(a, c)
+    if "rest" in options:
+        # rests put back at the start: the first samples barely move
+        sp = np.linalg.norm(np.diff(out.X[0][:10], axis=0), axis=1)
+        assert sp.max() < 0.002
+
+
+def test_stitch_like_reads_only_the_training_side(recset):
+    rng = np.random.default_rng(9)
+    held = _recording(9, rng, extra_label="only_here")
+    rs = RecordingSet(list(recset.recordings[:3]) + [held], DT, "cartesian", ["x", "y", "z"])
+    out = stitch_like(rs, [0, 1, 2], n_tasks=10, seed=0, options="stats", n_basis=12)
+    assert {s for lab in out.labels for s in lab} == {"reach", "wipe", "retract"}
+    assert out.library.names == ["reach", "retract", "wipe"]
+    with pytest.raises(ValueError, match="indices is empty"):
+        stitch_like(rs, [], n_tasks=3)
+
+
+def test_stitch_like_drops_labels_with_one_segment(recset):
+    rng = np.random.default_rng(11)
+    recs = [_recording(i, rng, extra_label="rare" if i == 0 else None) for i in range(3)]
+    rs = RecordingSet(recs, DT, "cartesian", ["x", "y", "z"])
+    with pytest.warns(UserWarning, match="'rare'"):
+        out = stitch_like(rs, n_tasks=5, seed=0, options="stats", n_basis=12)
+    assert "rare" not in out.library.names
+    assert all("rare" not in lab for lab in out.labels)
+
+
+TINY = {
+    "width": 12,
+    "depth": 3,
+    "epochs": 3,
+    "batch_size": 8,
+    "patience": 5,
+    "stitched_n": 24,
+    "finetune_epochs": 2,
+    "threads": 1,
+    "val_fraction": 0.25,
+}
+
+
+def test_neural_fit_recordings_end_to_end(recset):
+    from probseg.segmenters.neural import NeuralSegmenter
+
+    opts = "stats,rest,augment,calibrate,finetune"
+    m = NeuralSegmenter(transfer=opts, features="speed", **TINY)
+    m.fit_recordings(recset, [0, 1, 2])
+    pred = m.predict([recset.recordings[3].data], dt=DT)
+    assert len(pred) == 1 and pred[0].dtype == np.int64
+    assert m.calibrated_on_.startswith("3 labelled trajectories")
+    assert m.grammar_ is None
+    stages = {h["stage"] for h in m.history_}
+    assert stages == {"training tcn", "fine-tuning"}
+    lab = m.predict_labels([recset.recordings[3].data], dt=DT)[0]
+    assert set(lab) <= {"reach", "wipe", "retract"}
+    # the same seed gives the same detector
+    m2 = NeuralSegmenter(transfer=opts, features="speed", **TINY).fit_recordings(recset, [0, 1, 2])
+    np.testing.assert_array_equal(
+        m.predict_proba([recset.recordings[3].data], dt=DT)[0],
+        m2.predict_proba([recset.recordings[3].data], dt=DT)[0],
+    )
+
+
+def test_neural_calibrate_sets_the_decision_on_given_data(recset):
+    from probseg.segmenters.neural import NeuralSegmenter
+
+    m = NeuralSegmenter(transfer="stats", **TINY).fit_recordings(recset, [0, 1, 2])
+    assert m.calibrated_on_.startswith("validation split")
+    X = [r.data for r in recset.recordings]
+    B = [r.boundaries for r in recset.recordings]
+    m.calibrate(X, B, dt=DT)
+    probs = m.predict_proba(X, dt=DT)
+    # the chosen threshold is on the grid and the F it reports is reproducible
+    assert m.threshold_ in (0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
+    assert 0.0 <= m.calibration_f_ <= 1.0
+    assert len(probs) == 4
+    with pytest.raises(ValueError, match="one boundary array per trajectory"):
+        m.calibrate(X, B[:2], dt=DT)
+
+
+def test_neural_fit_recordings_bad_input(recset):
+    from probseg.segmenters.neural import NeuralSegmenter
+
+    joints = RecordingSet(
+        [
+            Recording(r.name, np.hstack([r.data, r.data[:, :2], r.data[:, :2]]), r.segments)
+            for r in recset.recordings
+        ],
+        DT,
+        "joint",
+    )
+    with pytest.raises(ValueError, match="Cartesian positions \\(3 columns\\)"):
+        NeuralSegmenter(**TINY).fit_recordings(joints)
+    with pytest.raises(ValueError, match="at least one training recording"):
+        NeuralSegmenter(**TINY).fit_recordings(recset, [])
+    with pytest.raises(ValueError, match="transfer option"):
+        NeuralSegmenter(transfer="stats,magic", **TINY).fit_recordings(recset)
+    # a fold whose groups leave no training data cannot be formed at all
+    one_group = RecordingSet(
+        [Recording(r.name, r.data, r.segments, group="same") for r in recset.recordings], DT
+    )
+    with pytest.raises(ValueError, match="at least two groups"):
+        one_group.folds()
+
+
+def test_default_fit_recordings_fits_on_the_recordings(recset):
+    from probseg.segmenters.base import get_segmenter
+
+    z = get_segmenter("zvc").fit_recordings(recset, [0, 1, 2])
+    ref = get_segmenter("zvc").fit(
+        [r.data for r in recset.recordings[:3]],
+        [r.boundaries for r in recset.recordings[:3]],
+        dt=DT,
+    )
+    x = recset.recordings[3].data
+    np.testing.assert_array_equal(z.predict([x], dt=DT)[0], ref.predict([x], dt=DT)[0])
+
+
+def _brute_decode(logp, log_pb, seqs, prior, mins):
+    import itertools
+
+    k, t = logp.shape
+    best = (-np.inf, None, -1)
+    for q, seq in enumerate(seqs):
+        n = len(seq)
+        for cuts in itertools.combinations(range(1, t), n - 1):
+            edges = (0, *cuts, t)
+            if any(edges[j + 1] - edges[j] < mins[c] for j, c in enumerate(seq)):
+                continue
+            sc = prior[q] + sum(log_pb[c_] for c_ in cuts)
+            sc += sum(logp[c, edges[j] : edges[j + 1]].sum() for j, c in enumerate(seq))
+            if sc > best[0] + 1e-12:
+                best = (sc, np.array(cuts, dtype=np.int64), q)
+    return best
+
+
+def test_decode_sequences_against_brute_force():
+    from probseg.segmenters.neural import decode_sequences
+
+    rng = np.random.default_rng(4)
+    for trial in range(60):
+        k, t = 3, int(rng.integers(4, 11))
+        logits = rng.standard_normal((k, t)) * 2
+        logp = logits - np.log(np.exp(logits).sum(axis=0, keepdims=True))
+        log_pb = np.log(rng.uniform(0.01, 1.0, t))
+        seqs = [[0, 1, 2], [0, 1, 2, 0], [1]][: 1 + trial % 3]
+        prior = np.log(rng.dirichlet(np.ones(len(seqs))))
+        mins = rng.integers(1, 3, k)
+        want = _brute_decode(logp, log_pb, seqs, prior, mins)
+        b, q = decode_sequences(logp, log_pb, seqs, prior, mins)
+        if want[1] is None:
+            assert q == -1 and len(b) == 0
+            continue
+        assert q == want[2]
+        np.testing.assert_array_equal(b, want[1])
+    # no sequence fits: empty answer
+    b, q = decode_sequences(np.zeros((2, 3)), np.zeros(3), [[0, 1]], None, [2, 2])
+    assert q == -1 and len(b) == 0
+
+
+def test_neural_decode_follows_the_training_sequences(recset, tmp_path):
+    from probseg.segmenters.base import Segmenter
+    from probseg.segmenters.neural import NeuralSegmenter
+
+    m = NeuralSegmenter(transfer="stats,decode", **TINY).fit_recordings(recset, [0, 1, 2])
+    assert m.grammar_["sequences"] == [["reach", "wipe", "retract"]]
+    x = recset.recordings[3].data
+    b = m.predict([x], dt=DT)[0]
+    # whatever the network says, the decoded segmentation has the training
+    # recordings' structure: three segments in their order
+    assert len(b) == 2
+    assert m.predict_labels([x], dt=DT)[0] == ["reach", "wipe", "retract"]
+    path = tmp_path / "decode.npz"
+    m.save(path)
+    back = Segmenter.load(path)
+    np.testing.assert_array_equal(back.predict([x], dt=DT)[0], b)
+    # a plain fit forgets the sequences again
+    m.fit([x], [recset.recordings[3].boundaries], [recset.recordings[3].labels], dt=DT)
+    assert m.grammar_ is None
