@@ -181,6 +181,12 @@ def main(argv=None) -> int:
     ap.add_argument("--epochs", type=int, default=30)
     ap.add_argument("--finetune-epochs", type=int, default=10)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--param",
+        action="append",
+        metavar="KEY=VALUE",
+        help="another NeuralSegmenter setting for every variant (VALUE as JSON); repeatable",
+    )
     ap.add_argument("--out", default="results/transfer")
     ap.add_argument("--fresh", action="store_true", help="ignore earlier runs in OUT")
     args = ap.parse_args(argv)
@@ -206,7 +212,22 @@ def main(argv=None) -> int:
         "epochs": args.epochs,
         "finetune_epochs": args.finetune_epochs,
     }
-    setting = json.dumps({**params, "seed": args.seed}, sort_keys=True)
+    from probseg.segmenters.neural import NeuralSegmenter
+
+    for item in args.param or []:
+        key, eq, raw = item.partition("=")
+        if not eq or key not in NeuralSegmenter._param_names() or key in ("features", "transfer"):
+            print(
+                f"benchmarks.transfer: --param {item!r}: expected KEY=VALUE with KEY a "
+                "NeuralSegmenter setting other than features/transfer",
+                file=sys.stderr,
+            )
+            return 2
+        try:
+            params[key] = json.loads(raw)
+        except json.JSONDecodeError:
+            params[key] = raw
+    setting = json.dumps({**params, "seed": args.seed}, sort_keys=True, default=str)
     runs = []
     if log.exists() and not args.fresh:
         for line in log.read_text().splitlines():

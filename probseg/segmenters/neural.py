@@ -26,6 +26,17 @@ it does not give the architecture. probseg's detector:
   the primitive with the highest mean log-probability over its steps
   (``predict_labels``).
 
+* **Real recordings** (beyond the paper): :meth:`NeuralSegmenter.fit_recordings`
+  trains on tasks stitched from a library of labelled recordings' segments
+  and can bring the stitched data and the decision closer to the
+  recordings (the ``transfer`` options of :mod:`probseg.transfer`:
+  recording statistics, rests, augmentation, calibration on the recordings,
+  fine-tuning on them, and decoding under their label sequences with
+  :func:`decode_sequences`). Labels that occur only in recordings the
+  detector was not trained on cannot be predicted: their segments get the
+  nearest known label, and sequence decoding only produces the training
+  recordings' sequences.
+
 Training runs on the CPU by default (``device="auto"`` takes a GPU when one is
 present), batched with padding and bucketing by length, with a validation
 F-score every epoch, early stopping, a cosine learning-rate schedule, a
