@@ -236,6 +236,8 @@ def test_neural_calibrate_sets_the_decision_on_given_data(recset):
 
     m = NeuralSegmenter(transfer="stats", **TINY).fit_recordings(recset, [0, 1, 2])
     assert m.calibrated_on_.startswith("validation split")
+    # features="auto": the speed channels for recordings, the kinematic ones for fit
+    assert m.features_ == "speed" and m.net_.inp.in_channels == 13
     X = [r.data for r in recset.recordings]
     B = [r.boundaries for r in recset.recordings]
     m.calibrate(X, B, dt=DT)
@@ -344,6 +346,7 @@ def test_neural_decode_follows_the_training_sequences(recset, tmp_path):
     m.save(path)
     back = Segmenter.load(path)
     np.testing.assert_array_equal(back.predict([x], dt=DT)[0], b)
-    # a plain fit forgets the sequences again
+    # a plain fit forgets the sequences again, and takes the kinematic features
     m.fit([x], [recset.recordings[3].boundaries], [recset.recordings[3].labels], dt=DT)
     assert m.grammar_ is None
+    assert m.features_ == "kinematic" and m.net_.inp.in_channels == 10

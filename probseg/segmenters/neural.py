@@ -316,8 +316,11 @@ class NeuralSegmenter(Segmenter):
     seed : int
     progress : bool
         Show tqdm progress bars.
-    features : {"kinematic", "speed"}
-        Input channels (see :func:`features`).
+    features : {"auto", "kinematic", "speed"}
+        Input channels (see :func:`features`). ``"auto"``: ``"kinematic"``
+        for :meth:`fit` (the paper's synthetic protocol, as in Table 1) and
+        ``"speed"`` for :meth:`fit_recordings`, where real speeds differ in
+        scale from stitched ones (measured by ``benchmarks.transfer``).
     transfer : str
         Options of :meth:`fit_recordings`, a comma-separated subset of
         ``stats, rest, augment, calibrate, finetune`` (or ``all``,
@@ -360,7 +363,7 @@ class NeuralSegmenter(Segmenter):
         checkpoint: str | None = None,
         seed: int = 0,
         progress: bool = False,
-        features: str = "kinematic",
+        features: str = "auto",
         transfer: str = "stats,rest,augment,calibrate",
         stitched_n: int = 400,
         finetune_epochs: int = 10,
@@ -431,9 +434,9 @@ class NeuralSegmenter(Segmenter):
             raise ValueError(f"val_fraction must be in (0, 1); got {self.val_fraction}")
         if self.model_dt is not None and not self.model_dt > 0:
             raise ValueError(f"model_dt must be > 0 seconds or None; got {self.model_dt}")
-        if self.features not in FEATURE_SETS:
+        if self.features != "auto" and self.features not in FEATURE_SETS:
             raise ValueError(
-                f"features must be one of {tuple(FEATURE_SETS)}; got {self.features!r}"
+                f"features must be 'auto' or one of {tuple(FEATURE_SETS)}; got {self.features!r}"
             )
         from ..transfer import parse_transfer
 
@@ -472,7 +475,14 @@ class NeuralSegmenter(Segmenter):
     def _raw_feats(self, X, dt) -> list[np.ndarray]:
         step = self.model_dt_ if self.model_dt_ is not None else 1.0
         window = None if self.model_dt_ is not None else 25
-        return [features(self._to_model_rate(x, dt), step, self.features, window) for x in X]
+        kind = self._feature_kind()
+        return [features(self._to_model_rate(x, dt), step, kind, window) for x in X]
+
+    def _feature_kind(self) -> str:
+        """The feature set in use: ``features``, with ``"auto"`` resolved at fit time."""
+        return getattr(self, "features_", None) or (
+            "kinematic" if self.features == "auto" else self.features
+        )
 
     def _model_bounds(self, X, boundaries, dt) -> tuple[list, list]:
         """Trajectories and boundaries at the model's rate."""
@@ -522,7 +532,11 @@ class NeuralSegmenter(Segmenter):
         Xm, Bm = self._model_bounds(X, boundaries, dt)
         step = self.model_dt_ if self.model_dt_ is not None else 1.0
         window = None if self.model_dt_ is not None else 25
-        raw = [features(x, step, self.features, window) for x in Xm]
+        if self.features == "auto":
+            self.features_ = "speed" if getattr(self, "_from_recordings", False) else "kinematic"
+        else:
+            self.features_ = self.features
+        raw = [features(x, step, self.features_, window) for x in Xm]
         cat = np.concatenate(raw)
         self.feat_mean_ = cat.mean(axis=0).astype(np.float32)
         self.feat_std_ = (cat.std(axis=0) + 1e-6).astype(np.float32)
@@ -543,7 +557,7 @@ class NeuralSegmenter(Segmenter):
         torch.manual_seed(self.seed)
         net = _build_net(
             self.arch,
-            FEATURE_SETS[self.features],
+            FEATURE_SETS[self._feature_kind()],
             self.width,
             self.depth,
             self.kernel,
@@ -715,7 +729,11 @@ class NeuralSegmenter(Segmenter):
             options=opts,
             dt=dt_use,
         )
-        self.fit(gen.X, gen.boundaries, gen.labels, dt=dt_use)
+        self._from_recordings = True
+        try:
+            self.fit(gen.X, gen.boundaries, gen.labels, dt=dt_use)
+        finally:
+            self._from_recordings = False
         self.transfer_notes_ = list(gen.notes)
         self.synthetic_val_f_ = self.val_f_
         real_x = [np.asarray(recordings.recordings[i].data, dtype=np.float64) for i in idx]
@@ -1080,7 +1098,7 @@ class NeuralSegmenter(Segmenter):
         super()._set_state(js, rest)
         net = _build_net(
             self.arch,
-            FEATURE_SETS[self.features],
+            FEATURE_SETS[self._feature_kind()],
             self.width,
             self.depth,
             self.kernel,
