@@ -350,3 +350,29 @@ def test_neural_decode_follows_the_training_sequences(recset, tmp_path):
     m.fit([x], [recset.recordings[3].boundaries], [recset.recordings[3].labels], dt=DT)
     assert m.grammar_ is None
     assert m.features_ == "kinematic" and m.net_.inp.in_channels == 10
+
+
+def test_transfer_benchmark_end_to_end_and_resume(tmp_path, recset, capsys):
+    """benchmarks.transfer at a tiny size: table, per-fold log, resumption."""
+    import json
+
+    from benchmarks import transfer as bench
+    from probseg.recordings import save_recordings
+
+    folder = tmp_path / "recs"
+    save_recordings(folder, list(recset.recordings), dt=DT, dof_names=["x", "y", "z"])
+    out = tmp_path / "res"
+    args = ["--real", str(folder), "--variants", "paper,stats+decode", "--out", str(out)]
+    args += ["--stitched-n", "10", "--epochs", "1", "--param", "width=8", "--param", "depth=2"]
+    assert bench.main(args) == 0
+    runs = [json.loads(line) for line in (out / "transfer_runs.jsonl").read_text().splitlines()]
+    assert len(runs) == 2 * 4  # two variants x four one-recording folds
+    assert {tuple(r["test"]) for r in runs} == {(f"rec{i}",) for i in range(4)}
+    md = (out / "transfer.md").read_text()
+    assert "| paper | kinematic | none |" in md and "| stats+decode |" in md
+    # decoded predictions follow the training sequences: two boundaries each
+    assert all(len(r["pred"][0]) == 2 for r in runs if r["variant"] == "stats+decode")
+    # a rerun takes every fold from the log
+    assert bench.main(args) == 0
+    assert "0 folds trained" in (out / "transfer.md").read_text()
+    assert bench.main(args[:-4] + ["--variants", "nonsense"]) == 2
