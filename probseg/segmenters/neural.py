@@ -364,7 +364,7 @@ class NeuralSegmenter(Segmenter):
         seed: int = 0,
         progress: bool = False,
         features: str = "auto",
-        transfer: str = "stats,rest,augment,calibrate",
+        transfer: str = "stats,rest,augment,calibrate,finetune",
         stitched_n: int = 400,
         finetune_epochs: int = 10,
     ) -> None:
