@@ -45,6 +45,7 @@ __all__ = [
     "TRANSFER_OPTIONS",
     "AugmentConfig",
     "RecordingStatistics",
+    "StitchLikeResult",
     "augment",
     "auto_n_basis",
     "parse_transfer",
@@ -326,13 +327,6 @@ def augment(
 
 
 # ----------------------------------------------------------------- stitching
-@dataclass
-class _Rests:
-    heads: np.ndarray
-    tails: np.ndarray
-    noise: float
-
-
 #: ``n_basis="auto"``: one basis function per this many samples of a label's
 #: median segment, clipped to AUTO_BASIS_RANGE (a periodic primitive with
 #: several cycles needs several basis functions per cycle)

@@ -756,10 +756,10 @@ class NeuralSegmenter(Segmenter):
             fx += [gen.X[i] for i in keep]
             fb += [gen.boundaries[i] for i in keep]
             fl += [gen.labels[i] for i in keep]
-            Xm, Bm = self._model_bounds(fx, fb, dt_use)
+            _, Bm = self._model_bounds(fx, fb, dt_use)
             feats = self._feats(fx, dt_use)
             targets, classes = self._targets(feats, Bm, fl)
-            vx, vb = self._model_bounds(real_x, real_b, dt_use)
+            _, vb = self._model_bounds(real_x, real_b, dt_use)
             state = self._train_loop(
                 self.net_,
                 feats,
