@@ -24,7 +24,7 @@ def _min_jerk(a, b, n):
     return a + (b - a) * (10 * s**3 - 15 * s**4 + 6 * s**5)
 
 
-def _recording(i, rng, noise=1e-4, head=30, tail=20, extra_label=None):
+def _recording(i, rng, noise=1e-4, head=30, tail=20, extra_label=None, park=None):
     """Rest, reach, oscillation, retract, rest: three labels like a wiping task."""
     home = np.array([0.5, 0.0, 0.4]) + 0.01 * rng.standard_normal(3)
     table = np.array([0.6, 0.1, 0.1]) + 0.01 * rng.standard_normal(3)
@@ -35,8 +35,9 @@ def _recording(i, rng, noise=1e-4, head=30, tail=20, extra_label=None):
         [np.sin(2 * np.pi * f * t), 1 - np.cos(2 * np.pi * f * t), 0 * t], axis=1
     )
     reach = _min_jerk(home, table, int(rng.integers(50, 70)))
-    back = _min_jerk(osc[-1], home, int(rng.integers(50, 70)))
-    parts = [np.repeat(home[None], head, 0), reach, osc, back, np.repeat(home[None], tail, 0)]
+    end = home if park is None else home + np.asarray(park)
+    back = _min_jerk(osc[-1], end, int(rng.integers(50, 70)))
+    parts = [np.repeat(home[None], head, 0), reach, osc, back, np.repeat(end[None], tail, 0)]
     x = np.concatenate(parts)
     x = x + noise * rng.standard_normal(x.shape)
     b = [head + len(reach), head + len(reach) + n_osc]
@@ -376,3 +377,17 @@ def test_transfer_benchmark_end_to_end_and_resume(tmp_path, recset, capsys):
     assert bench.main(args) == 0
     assert "0 folds trained" in (out / "transfer.md").read_text()
     assert bench.main(args[:-4] + ["--variants", "nonsense"]) == 2
+
+
+def test_stitch_like_without_stats_allows_every_transition_when_the_graph_is_stuck():
+    # the retract ends far from where any phase starts: Algorithm 1's graph
+    # has no successor for it, so the walk falls back to every transition
+    rng = np.random.default_rng(12)
+    recs = [_recording(i, rng, park=[0.0, 0.8, 0.0]) for i in range(3)]
+    rs = RecordingSet(recs, DT, "cartesian", ["x", "y", "z"])
+    with pytest.warns(UserWarning, match="every transition is allowed"):
+        out = stitch_like(rs, n_tasks=6, seed=0, options="none", n_basis=12)
+    assert out.library.transitions.all()
+    # with the recordings' own sequences the graph is not needed at all
+    out = stitch_like(rs, n_tasks=6, seed=0, options="stats", n_basis=12)
+    assert all(lab == ["reach", "wipe", "retract"] for lab in out.labels)
