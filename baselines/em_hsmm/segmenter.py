@@ -327,15 +327,8 @@ class EMHSMMSegmenter(Segmenter):
 
         space, names = (self.view or "cartesian"), None
         if isinstance(X, SegmentationDataset):
-            v = self.view
-            if v is None:
-                v = self.default_view if self.default_view in X.view_names else X.default_view
-            if v not in X.view_names:
-                raise ValueError(f"the data set has no view {v!r}; it has {X.view_names}")
-            if dt is not None and X.dt is not None and not np.isclose(dt, X.dt):
-                raise ValueError(f"dt={dt} contradicts the data set's dt={X.dt}")
+            v, dt = self._dataset_view(X, dt)
             space, names = v, list(X.dof_names[v])
-            dt = X.dt if dt is None else dt
             X = X.trajectories(v)  # the data set's boundaries and labels are never used
         self.n_dofs_ = None  # a failed fit leaves no fitted-looking model
         super().fit(X, None, None, dt)

@@ -126,6 +126,17 @@ def get_segmenter(spec: str, **params) -> Segmenter:
 
 
 # ------------------------------------------------------------ peak picking
+def checked_boundaries(X, boundaries, need="boundaries must hold one array per trajectory"):
+    """One validated boundary array per trajectory of ``X`` (``need`` opens the error)."""
+    n = 0 if boundaries is None else len(boundaries)
+    if boundaries is None or n != len(X):
+        raise ValueError(f"{need}: {len(X)} trajectories, {n} boundary arrays")
+    return [
+        as_boundaries(b, len(x), f"boundaries[{i}]")
+        for i, (x, b) in enumerate(zip(X, boundaries, strict=True))
+    ]
+
+
 def peaks_to_boundaries(
     proba: np.ndarray, threshold: float = 0.5, min_distance: int = 1
 ) -> np.ndarray:
@@ -300,19 +311,23 @@ class Segmenter(abc.ABC):
                 f"this {type(self).__name__} is not fitted yet; call fit(X, ...) first"
             )
 
+    def _dataset_view(self, ds, dt, view=None) -> tuple[str, float | None]:
+        """The view of a data set this segmenter reads, and the dt to use with it."""
+        v = view or getattr(self, "view", None)
+        if v is None:
+            v = self.default_view if self.default_view in ds.view_names else ds.default_view
+        if v not in ds.view_names:
+            raise ValueError(f"the data set has no view {v!r}; it has {ds.view_names}")
+        if dt is not None and ds.dt is not None and not np.isclose(dt, ds.dt):
+            raise ValueError(f"dt={dt} contradicts the data set's dt={ds.dt}")
+        return v, (ds.dt if dt is None else dt)
+
     def _unpack(self, X, dt, boundaries=None, labels=None, view=None):
         """Accept a SegmentationDataset or a list of arrays; return plain lists."""
         from ..data import SegmentationDataset
 
         if isinstance(X, SegmentationDataset):
-            v = view or getattr(self, "view", None)
-            if v is None:
-                v = self.default_view if self.default_view in X.view_names else X.default_view
-            if v not in X.view_names:
-                raise ValueError(f"the data set has no view {v!r}; it has {X.view_names}")
-            if dt is not None and X.dt is not None and not np.isclose(dt, X.dt):
-                raise ValueError(f"dt={dt} contradicts the data set's dt={X.dt}")
-            dt = X.dt if dt is None else dt
+            v, dt = self._dataset_view(X, dt, view)
             if boundaries is None:
                 boundaries = X.boundaries
             if labels is None:
@@ -349,15 +364,7 @@ class Segmenter(abc.ABC):
         X, dt, boundaries, labels = self._unpack(X, dt, boundaries, labels)
         X = self._check_X(X)
         if boundaries is not None:
-            if len(boundaries) != len(X):
-                raise ValueError(
-                    f"boundaries must hold one array per trajectory: {len(X)} "
-                    f"trajectories, {len(boundaries)} boundary arrays"
-                )
-            boundaries = [
-                as_boundaries(b, len(x), f"boundaries[{i}]")
-                for i, (x, b) in enumerate(zip(X, boundaries, strict=True))
-            ]
+            boundaries = checked_boundaries(X, boundaries)
         elif self.supervised:
             raise ValueError(f"{type(self).__name__} is supervised: fit needs boundaries")
         if labels is not None:

@@ -55,9 +55,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .._validation import as_boundaries, seconds_to_samples
+from .._validation import seconds_to_samples
 from ..metrics import f_score
-from .base import Segmenter, peaks_to_boundaries, resample
+from .base import Segmenter, checked_boundaries, peaks_to_boundaries, resample
 
 __all__ = ["NeuralSegmenter", "decode_sequences", "features"]
 
@@ -814,15 +814,9 @@ class NeuralSegmenter(Segmenter):
         """
         self._check_fitted()
         X0, _, _, _ = self._unpack(X, dt)
-        if boundaries is None or len(boundaries) != len(X0):
-            raise ValueError(
-                f"calibrate needs one boundary array per trajectory: {len(X0)} trajectories, "
-                f"{0 if boundaries is None else len(boundaries)} boundary arrays"
-            )
-        bounds = [
-            as_boundaries(b, len(x), f"boundaries[{i}]")
-            for i, (x, b) in enumerate(zip(X0, boundaries, strict=True))
-        ]
+        bounds = checked_boundaries(
+            X0, boundaries, need="calibrate needs one boundary array per trajectory"
+        )
         Xc, dt_used, mapping = self._prepare(X, dt)
         if mapping is not None:
             bounds = [
