@@ -50,7 +50,18 @@ VARIANTS = {
     "all-decode": ("speed", "stats,rest,augment,calibrate,finetune"),
     "all-finetune": ("speed", "stats,rest,augment,decode"),
     "all": ("speed", "stats,rest,augment,finetune,decode"),
+    "all+template": ("speed", "stats,template,rest,augment,finetune,decode"),
+    "all+smooth": ("speed", "stats,smooth,rest,augment,finetune,decode"),
+    "all+template+smooth": ("speed", "stats,template,smooth,rest,augment,finetune,decode"),
+    "all+template+smooth-decode": (
+        "speed",
+        "stats,template,smooth,rest,augment,calibrate,finetune",
+    ),
 }
+
+
+#: the options that shape the stitched tasks themselves
+STITCH_OPTIONS = ("stats", "template", "smooth", "rest", "augment")
 
 
 def _margins(recset):
@@ -93,7 +104,7 @@ def run_fold(variant, folder, recset, fold, train_idx, test_idx, margins, params
         model.fit_recordings(train, dt=margins["eff_dt"])
         fit_s = time.perf_counter() - t0
         # the library's own held-out tasks: same training recordings, same options
-        opts = [o for o in parse_transfer(transfer) if o in ("stats", "rest", "augment")]
+        opts = [o for o in parse_transfer(transfer) if o in STITCH_OPTIONS]
         syn = stitch_like(
             train,
             n_tasks=100,

@@ -11,6 +11,20 @@ the augmentations that cover what the library cannot:
     Label sequences drawn from the training recordings' own sequences and
     durations from a log-normal fitted to each label's segment durations
     (instead of Algorithm 1's random walk and uniform durations).
+``template``
+    (with ``stats``) the label sequence *and* the segment durations of one
+    training recording, drawn at random, stretched by a random tempo and
+    jittered per segment, instead of independent log-normal durations per
+    label: durations keep their correlations and their place in the task (a
+    label that is long as the first phase and a few samples long as the last
+    keeps both). With ``smooth`` a segment too short for its ProMP is a hold
+    (without, it is drawn at the ProMP's shortest length).
+``smooth``
+    (with ``stats``) every primitive but the first is conditioned on the
+    velocity at which the previous one ended, besides the junction
+    positions, so the stitched task is continuous in velocity as a real
+    movement is; with junction positions alone the speed jumps at every
+    boundary, a cue that real recordings never show.
 ``rest``
     Rests cut off the demonstrations before the ProMPs are fitted, and rests
     with the recordings' durations and measured sensor noise put back at the
@@ -56,7 +70,16 @@ __all__ = [
 
 #: named options of the recordings pipeline (see the module docstring and
 #: :class:`probseg.segmenters.neural.NeuralSegmenter`)
-TRANSFER_OPTIONS = ("stats", "rest", "augment", "calibrate", "finetune", "decode")
+TRANSFER_OPTIONS = (
+    "stats",
+    "template",
+    "smooth",
+    "rest",
+    "augment",
+    "calibrate",
+    "finetune",
+    "decode",
+)
 
 
 def parse_transfer(text) -> tuple[str, ...]:
@@ -487,14 +510,32 @@ def stitch_like(
         cfg = StitchConfig(regime="rest").validate(lib)
         model = _Model(lib, cfg)
         plan_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 11]))
+        moving = _moving_durations(recordings, idx, "rest" in opts)
+        templates = [
+            (q, dur) for q, dur in moving["per_recording"] if all(lab in known for lab in q)
+        ]
+        if "template" in opts and not templates:
+            raise ValueError(
+                "option 'template' needs a training recording whose labels are all in the "
+                "library; none is"
+            )
         for _ in range(int(n_tasks)):
-            q = seqs[int(plan_rng.integers(len(seqs)))]
-            durs = []
-            for lab in q:
-                mu, sig = stats.log_normal(lab)
-                lo = max(lib.n_basis_of(lab), 2)
-                durs.append(max(lo, int(round(np.exp(mu + sig * plan_rng.standard_normal())))))
-            x, b = _sample_task(model, lib, [lib.index(s) for s in q], durs, plan_rng)
+            if "template" in opts:
+                q, durs = _template_durations(templates, moving["durations"], lib, plan_rng)
+            else:
+                q = seqs[int(plan_rng.integers(len(seqs)))]
+                durs = []
+                for lab in q:
+                    mu, sig = _log_normal(moving["durations"][lab])
+                    lo = max(lib.n_basis_of(lab), 2)
+                    durs.append(max(lo, int(round(np.exp(mu + sig * plan_rng.standard_normal())))))
+            if "smooth" in opts:
+                x, b = _sample_task_smooth(model, lib, [lib.index(s) for s in q], durs, plan_rng)
+            else:
+                # a hold (negative, ``template``) needs ``smooth``; here it is the
+                # shortest sample of its ProMP
+                durs = [max(int(d), lib.n_basis_of(lab), 2) for d, lab in zip(durs, q, strict=True)]
+                x, b = _sample_task(model, lib, [lib.index(s) for s in q], durs, plan_rng)
             X.append(x)
             B.append(b)
             L.append(list(q))
@@ -514,6 +555,59 @@ def stitch_like(
     elif stats.noise > 0:
         notes.append("no augmentation: stitched tasks carry no sensor noise")
     return StitchLikeResult(X, B, L, lib, stats, notes)
+
+
+def _log_normal(d: np.ndarray) -> tuple[float, float]:
+    """``(mu, sigma)`` of log durations (sigma floored at 0.1; 0.2 for one value)."""
+    d = np.log(np.maximum(np.asarray(d, dtype=np.float64), 2.0))
+    sig = float(d.std(ddof=1)) if len(d) > 1 else 0.2
+    return float(d.mean()), max(sig, 0.1)
+
+
+def _moving_durations(recordings, indices, rest: bool) -> dict:
+    """Segment durations without the rests that ``rest`` cuts off and puts back.
+
+    With ``rest`` the first segment loses the recording's head rest and the
+    last its tail rest (the rests are added again by :func:`_add_rests`), so
+    a stitched task is not longer than its recordings by one rest at each
+    end.
+    """
+    per, durs = [], {}
+    for i in indices:
+        r = recordings.recordings[i]
+        q = [lab for _s, _e, lab in r.segments]
+        d = [float(e - s) for s, e, _lab in r.segments]
+        if rest:
+            h, t = trim_rests(r.data, min_keep=min(len(r.data), 8))
+            d[0] = max(0.0, d[0] - h)
+            d[-1] = max(0.0, d[-1] - t)
+        per.append((q, d))
+        for lab, v in zip(q, d, strict=True):
+            durs.setdefault(lab, []).append(v)
+    return {"per_recording": per, "durations": {k: np.asarray(v) for k, v in durs.items()}}
+
+
+#: ``template``: spread of the log tempo of a whole task and of the log
+#: duration of each of its segments (the per-segment spread is capped by the
+#: label's own spread in the recordings)
+TEMPLATE_TEMPO_SIGMA = 0.15
+TEMPLATE_SEGMENT_SIGMA = 0.15
+
+
+def _template_durations(templates, durations, lib, rng) -> tuple[list[str], list[int]]:
+    """Sequence and durations of one training recording, stretched and jittered."""
+    q, base = templates[int(rng.integers(len(templates)))]
+    tempo = TEMPLATE_TEMPO_SIGMA * rng.standard_normal()
+    out = []
+    for lab, d0 in zip(q, base, strict=True):
+        if d0 < max(lib.n_basis_of(lab), 2):
+            # too short for the ProMP (e.g. a last phase of a few samples): a hold
+            out.append(-max(1, int(round(d0 * np.exp(tempo)))))
+            continue
+        sig = min(TEMPLATE_SEGMENT_SIGMA, _log_normal(durations[lab])[1])
+        d = d0 * np.exp(tempo + sig * rng.standard_normal())
+        out.append(max(int(round(d)), lib.n_basis_of(lab), 2))
+    return list(q), out
 
 
 def _sample_task(model, lib, seq: list[int], durs: list[int], rng):
@@ -551,6 +645,79 @@ def _sample_task(model, lib, seq: list[int], durs: list[int], rng):
     tasks, bounds, _ = model.assemble(plan, pieces)
     kin = lib.kinematics()
     return np.asarray(kin.forward(tasks[0]), dtype=np.float64), bounds[0]
+
+
+def _junction_points(model, seq: list[int], rng):
+    """Start and end position of every piece: the generator's junction laws."""
+    k_seq = np.asarray(seq)
+    n = len(seq)
+    d = model.start_mean.shape[1]
+    eps = rng.standard_normal((n + 1, d))
+    starts = np.empty((n, d))
+    ends = np.empty((n, d))
+    starts[0] = model.start_mean[k_seq[0]] + model.start_chol[k_seq[0]] @ eps[0]
+    for i in range(1, n):
+        a, b = k_seq[i - 1], k_seq[i]
+        pe = np.linalg.inv(model.end_chol[a] @ model.end_chol[a].T)
+        ps = np.linalg.inv(model.start_chol[b] @ model.start_chol[b].T)
+        cov = np.linalg.inv(pe + ps)
+        cov = 0.5 * (cov + cov.T)
+        mean = cov @ (pe @ model.end_mean[a] + ps @ model.start_mean[b])
+        starts[i] = mean + np.linalg.cholesky(cov) @ eps[i]
+        ends[i - 1] = starts[i]
+    ends[-1] = model.end_mean[k_seq[-1]] + model.end_chol[k_seq[-1]] @ eps[n]
+    return starts, ends
+
+
+def _sample_task_smooth(model, lib, seq: list[int], durs: list[int], rng):
+    """One task whose pieces join with continuous position *and* velocity.
+
+    Piece ``i`` is its ProMP conditioned on its junction positions (as in
+    Algorithm 1) and on a start velocity equal to the end velocity of piece
+    ``i - 1`` (per sample); the first piece starts and the last ends at zero
+    velocity. A negative duration is a hold
+    of that many samples at the previous piece's end.
+    """
+    from .promp import ViaPoint, safe_cholesky
+
+    starts, ends = _junction_points(model, seq, rng)
+    kin = lib.kinematics()
+    pieces: list[np.ndarray] = []
+    bounds: list[int] = []
+    vel = None
+    pos = 0
+    for i, (k, n) in enumerate(zip(seq, durs, strict=True)):
+        if i > 0:
+            bounds.append(pos)
+        if n < 0:
+            base = pieces[-1][-1] if pieces else starts[i]
+            pieces.append(np.repeat(base[None], -n, axis=0))
+            pos += -n
+            vel = np.zeros_like(base)
+            continue
+        promp = model.samplers[k].promp
+        vias = [ViaPoint(0.0, starts[i], 1e-8), ViaPoint(1.0, ends[i], 1e-8)]
+        # a later piece starts one sample after the previous one's last
+        # sample: it is drawn with n + 1 samples and its first one dropped
+        m = n if not pieces else n + 1
+        # per-sample velocity: d/dz divided by the samples per unit phase; a
+        # task starts from rest and comes to rest at its end
+        v0 = np.zeros(starts.shape[1]) if vel is None else vel
+        vias.append(ViaPoint(0.0, v0, 1e-10, "velocity", duration=float(m - 1)))
+        if i == len(seq) - 1:
+            vias.append(ViaPoint(1.0, np.zeros_like(v0), 1e-10, "velocity", duration=float(m - 1)))
+        c = promp.condition(vias)
+        chol = safe_cholesky(c.sigma_w_, "conditioned sigma_w", 1e-10)
+        w = c.mu_w_ + chol @ rng.standard_normal(c.mu_w_.size)
+        y = promp.basis(promp.phase(m)) @ w.reshape(promp.n_dofs, promp.n_basis).T
+        if pieces:
+            # displacements add, so the task is continuous in position
+            y = (y - y[0] + pieces[-1][-1])[1:]
+        pieces.append(y)
+        vel = y[-1] - y[-2]
+        pos += n
+    q = np.concatenate(pieces, axis=0)
+    return np.asarray(kin.forward(q), dtype=np.float64), np.asarray(bounds, dtype=np.int64)
 
 
 def _add_rests(X, B, stats: RecordingStatistics, rng):

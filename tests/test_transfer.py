@@ -59,6 +59,8 @@ def test_parse_transfer():
     assert parse_transfer(None) == ()
     assert parse_transfer("all") == (
         "stats",
+        "template",
+        "smooth",
         "rest",
         "augment",
         "calibrate",
@@ -157,7 +159,9 @@ def test_augment_rotation_is_rigid_about_the_vertical():
     assert not np.allclose(y[:, 2] - y[:, 2].mean(), xc[:, 2])
 
 
-@pytest.mark.parametrize("options", ["none", "stats", "stats,rest,augment"])
+@pytest.mark.parametrize(
+    "options", ["none", "stats", "stats,rest,augment", "stats,template,smooth,rest,augment"]
+)
 def test_stitch_like_follows_the_training_recordings(recset, options):
     out = stitch_like(recset, [0, 1, 2], n_tasks=12, seed=3, options=options, n_basis=12)
     assert len(out.X) == len(out.boundaries) == len(out.labels) == 12
@@ -195,6 +199,89 @@ def test_stitch_like_drops_labels_with_one_segment(recset):
         out = stitch_like(rs, n_tasks=5, seed=0, options="stats", n_basis=12)
     assert "rare" not in out.library.names
     assert all("rare" not in lab for lab in out.labels)
+
+
+def _velocity_jumps(out):
+    """Largest per-sample velocity change across each boundary, over the typical one."""
+    rel = []
+    for x, b in zip(out.X, out.boundaries, strict=True):
+        v = np.diff(x, axis=0)
+        acc = np.linalg.norm(np.diff(v, axis=0), axis=1)
+        typical = np.median(acc[acc > 0])
+        for bb in b:
+            rel.append(np.linalg.norm(v[bb] - v[bb - 1]) / typical)
+    return np.asarray(rel)
+
+
+def test_smooth_junctions_are_continuous_in_velocity(recset):
+    kw = dict(n_tasks=10, seed=2, n_basis=12)
+    plain = stitch_like(recset, [0, 1, 2], options="stats", **kw)
+    smooth = stitch_like(recset, [0, 1, 2], options="stats,smooth", **kw)
+    jp, js = _velocity_jumps(plain), _velocity_jumps(smooth)
+    # position-only junctions kink the velocity; smooth ones change it no more
+    # than a few ordinary steps do
+    assert np.median(jp) > 5
+    assert js.max() < 2 and np.median(js) < 0.2 * np.median(jp)
+    for x in smooth.X:
+        v = np.linalg.norm(np.diff(x, axis=0), axis=1)
+        # starts from and ends at rest
+        assert v[0] < 0.1 * v.max() and v[-1] < 0.1 * v.max()
+
+
+def test_template_durations_follow_one_training_recording(recset, monkeypatch):
+    import probseg.transfer as tr
+
+    base = np.array(
+        [[e - s for s, e, _ in recset.recordings[i].segments] for i in range(3)], dtype=float
+    )
+    # without jitter every task has exactly the durations of one training recording
+    monkeypatch.setattr(tr, "TEMPLATE_TEMPO_SIGMA", 0.0)
+    monkeypatch.setattr(tr, "TEMPLATE_SEGMENT_SIGMA", 0.0)
+    out = stitch_like(recset, [0, 1, 2], n_tasks=12, seed=4, options="stats,template", n_basis=12)
+    seen = set()
+    for x, b in zip(out.X, out.boundaries, strict=True):
+        d = np.diff(np.concatenate([[0], b, [len(x)]]))
+        hit = np.flatnonzero((np.abs(base - d[None]) <= 1).all(axis=1))
+        assert len(hit) >= 1, (d, base)
+        seen.add(int(hit[0]))
+    assert len(seen) >= 2
+    # with the default jitter: one tempo per task, so the durations of a task
+    # stretch together
+    monkeypatch.undo()
+    out = stitch_like(recset, [0, 1, 2], n_tasks=40, seed=4, options="stats,template", n_basis=12)
+    r = []
+    for x, b in zip(out.X, out.boundaries, strict=True):
+        d = np.diff(np.concatenate([[0], b, [len(x)]]))
+        r.append(np.log(d[None] / base)[np.argmin(np.abs(np.log(d[None] / base)).sum(axis=1))])
+    r = np.asarray(r)
+    c = np.corrcoef(r[:, 0], r[:, 1])[0, 1]
+    assert c > 0.2
+
+
+def test_template_renders_a_phase_too_short_for_its_promp_as_a_hold():
+    rng = np.random.default_rng(12)
+    recs = [_recording(i, rng, extra_label="reach", tail=6) for i in range(3)]
+    rs = RecordingSet(recs, DT, "cartesian", ["x", "y", "z"])
+    out = stitch_like(rs, n_tasks=6, seed=1, options="stats,template,smooth", n_basis=12)
+    for x, b, lab in zip(out.X, out.boundaries, out.labels, strict=True):
+        assert lab == ["reach", "wipe", "retract", "reach"]
+        tail = x[b[-1] :]
+        assert len(tail) < 12  # as short as in the recordings, not stretched to a ProMP
+        assert np.abs(tail - tail[0]).max() < 1e-12  # a hold
+
+
+def test_moving_durations_leave_out_the_rests(recset):
+    from probseg.transfer import _moving_durations
+
+    with_rest = _moving_durations(recset, [0, 1], rest=True)
+    without = _moving_durations(recset, [0, 1], rest=False)
+    for (q1, d1), (q2, d2) in zip(
+        with_rest["per_recording"], without["per_recording"], strict=True
+    ):
+        assert q1 == q2 == ["reach", "wipe", "retract"]
+        assert d1[1] == d2[1]
+        # the fixture rests 30 samples before and 20 after moving
+        assert 22 <= d2[0] - d1[0] <= 34 and 12 <= d2[2] - d1[2] <= 24
 
 
 TINY = {
@@ -268,6 +355,21 @@ def test_neural_fit_recordings_bad_input(recset):
         NeuralSegmenter(**TINY).fit_recordings(recset, [])
     with pytest.raises(ValueError, match="transfer option"):
         NeuralSegmenter(transfer="stats,magic", **TINY).fit_recordings(recset)
+    with pytest.raises(ValueError, match="decode_scale must be > 0"):
+        NeuralSegmenter(decode_scale=0.0, **TINY).fit_recordings(recset)
+    # every training recording holds a label of its own, too rare for the library
+    rng = np.random.default_rng(3)
+    odd = RecordingSet(
+        [_recording(i, rng, extra_label=f"rare{i}") for i in range(3)],
+        DT,
+        "cartesian",
+        ["x", "y", "z"],
+    )
+    with (
+        pytest.warns(UserWarning, match="rare"),
+        pytest.raises(ValueError, match="template' needs a training recording"),
+    ):
+        stitch_like(odd, n_tasks=2, options="stats,template", n_basis=12)
     # a fold whose groups leave no training data cannot be formed at all
     one_group = RecordingSet(
         [Recording(r.name, r.data, r.segments, group="same") for r in recset.recordings], DT
@@ -289,7 +391,7 @@ def test_default_fit_recordings_fits_on_the_recordings(recset):
     np.testing.assert_array_equal(z.predict([x], dt=DT)[0], ref.predict([x], dt=DT)[0])
 
 
-def _brute_decode(logp, log_pb, seqs, prior, mins):
+def _brute_decode(logp, log_pb, seqs, prior, mins, log_dur=None):
     import itertools
 
     k, t = logp.shape
@@ -302,6 +404,12 @@ def _brute_decode(logp, log_pb, seqs, prior, mins):
                 continue
             sc = prior[q] + sum(log_pb[c_] for c_ in cuts)
             sc += sum(logp[c, edges[j] : edges[j + 1]].sum() for j, c in enumerate(seq))
+            if log_dur is not None and log_dur[q] is not None:
+                for j in range(n):
+                    mu, sig = log_dur[q][j]
+                    d = edges[j + 1] - edges[j]
+                    # log-normal density of the length d, written out
+                    sc += float(np.log(np.exp(-0.5 * ((np.log(d) - mu) / sig) ** 2) / (d * sig)))
             if sc > best[0] + 1e-12:
                 best = (sc, np.array(cuts, dtype=np.int64), q)
     return best
@@ -328,6 +436,42 @@ def test_decode_sequences_against_brute_force():
         np.testing.assert_array_equal(b, want[1])
     # no sequence fits: empty answer
     b, q = decode_sequences(np.zeros((2, 3)), np.zeros(3), [[0, 1]], None, [2, 2])
+    assert q == -1 and len(b) == 0
+
+
+def test_decode_sequences_with_duration_prior_against_brute_force():
+    from probseg.segmenters.neural import decode_sequences
+
+    rng = np.random.default_rng(5)
+    moved = 0
+    for trial in range(60):
+        k, t = 3, int(rng.integers(5, 12))
+        logits = rng.standard_normal((k, t))
+        logp = logits - np.log(np.exp(logits).sum(axis=0, keepdims=True))
+        log_pb = np.log(rng.uniform(0.01, 1.0, t))
+        seqs = [[0, 1, 2], [0, 1, 2, 0], [1]][: 1 + trial % 3]
+        prior = np.log(rng.dirichlet(np.ones(len(seqs))))
+        mins = rng.integers(1, 3, k)
+        # a prior on some sequences only; strong enough to change the answer
+        log_dur = [
+            None
+            if (q + trial) % 4 == 3
+            else [(np.log(rng.uniform(1, 5)), rng.uniform(0.2, 1.0)) for _ in seq]
+            for q, seq in enumerate(seqs)
+        ]
+        want = _brute_decode(logp, log_pb, seqs, prior, mins, log_dur)
+        b, q = decode_sequences(logp, log_pb, seqs, prior, mins, log_dur)
+        plain = _brute_decode(logp, log_pb, seqs, prior, mins)
+        if want[1] is None:
+            assert q == -1 and len(b) == 0
+            continue
+        assert q == want[2]
+        np.testing.assert_array_equal(b, want[1])
+        moved += plain[1] is None or not np.array_equal(plain[1], want[1])
+    assert moved >= 10  # the prior matters in these cases
+    b, q = decode_sequences(
+        np.zeros((2, 3)), np.zeros(3), [[0, 1]], None, [2, 2], [[(0.0, 1.0), (0.0, 1.0)]]
+    )
     assert q == -1 and len(b) == 0
 
 

@@ -65,7 +65,7 @@ ARCHS = ("tcn", "bigru")
 _WEIGHTS_PREFIX = "weights/"
 
 
-FEATURE_SETS = {"kinematic": 10, "speed": 13}
+FEATURE_SETS = {"kinematic": 10, "speed": 13, "motion": 10}
 
 
 def _moving_mean(a: np.ndarray, w: int) -> np.ndarray:
@@ -84,19 +84,21 @@ def features(
     ----------
     x : ndarray, shape (T, 3)
     dt : float
-    kind : {"kinematic", "speed"}
+    kind : {"kinematic", "speed", "motion"}
         ``"kinematic"``: position minus its mean (3), velocity (3),
         acceleration (3), speed (1). ``"speed"`` adds three channels that
         expose the speed whatever its scale: the speed divided by the
         trajectory's 95th-percentile speed, the log of that ratio (floored
         at 1e-3) and its running mean over ``window`` samples (default
         0.5 s), which stays high through an oscillation and drops in a rest.
+        ``"motion"``: the ``"speed"`` channels without the position, so the
+        input does not change when the workspace moves.
     window : int, optional
-        Samples of the running mean (``"speed"`` only).
+        Samples of the running mean (``"speed"`` and ``"motion"``).
 
     Returns
     -------
-    ndarray, shape (T, 10) or (T, 13), float32
+    ndarray, shape (T, 10), (T, 13) or (T, 10), float32
     """
     if kind not in FEATURE_SETS:
         raise ValueError(f"features must be one of {tuple(FEATURE_SETS)}; got {kind!r}")
@@ -104,8 +106,8 @@ def features(
     vel = np.gradient(x, dt, axis=0) if len(x) > 1 else np.zeros_like(x)
     acc = np.gradient(vel, dt, axis=0) if len(x) > 1 else np.zeros_like(x)
     speed = np.linalg.norm(vel, axis=1, keepdims=True)
-    parts = [pos, vel, acc, speed]
-    if kind == "speed":
+    parts = [pos, vel, acc, speed] if kind != "motion" else [vel, acc, speed]
+    if kind in ("speed", "motion"):
         top = float(np.percentile(speed, 95)) if len(speed) else 0.0
         rel = speed / top if top > 0 else np.zeros_like(speed)
         w = int(window) if window is not None else max(1, int(round(0.5 / dt)))
@@ -212,7 +214,7 @@ def _build_net(
     raise ValueError(f"arch must be one of {ARCHS}; got {arch!r}")
 
 
-def decode_sequences(logp, log_pb, sequences, log_prior=None, min_len=None):
+def decode_sequences(logp, log_pb, sequences, log_prior=None, min_len=None, log_dur=None):
     """Best segmentation that follows one of the given label sequences.
 
     A segmentation into labels ``c_1 .. c_L`` (one of ``sequences``) scores
@@ -235,6 +237,11 @@ def decode_sequences(logp, log_pb, sequences, log_prior=None, min_len=None):
         Log prior of every sequence (default 0).
     min_len : sequence of int, optional
         Shortest segment per label (default 1).
+    log_dur : list, optional
+        Duration prior: for every sequence ``None`` or one ``(mu, sigma)``
+        per segment, a log-normal over that segment's length in steps whose
+        log density is added to the score. A sequence with a prior is solved
+        by the exact O(L T^2) programme over segment starts and ends.
 
     Returns
     -------
@@ -258,10 +265,15 @@ def decode_sequences(logp, log_pb, sequences, log_prior=None, min_len=None):
         a = np.full(t + 1, -np.inf)
         a[0] = 0.0
         back = []
+        durs = None if log_dur is None else log_dur[q]
         for j, c in enumerate(seq):
             g = a - cum[c] + (bonus if j > 0 else 0.0)
             if j == 0:
                 g[1:] = -np.inf  # the first segment starts at 0
+            if durs is not None:
+                a, arg = _duration_step(g, cum[c], int(mins[c]), *durs[j])
+                back.append(arg)
+                continue
             m = np.maximum.accumulate(g)
             arg = np.maximum.accumulate(np.where(g >= m, pos, 0))
             new = np.full(t + 1, -np.inf)
@@ -276,6 +288,44 @@ def decode_sequences(logp, log_pb, sequences, log_prior=None, min_len=None):
                 ends.append(int(back[j][ends[-1]]))
             best = (score, np.asarray(ends[:0:-1], dtype=np.int64), q)
     return best[1], best[2]
+
+
+def _duration_step(g, cum_c, w, mu, sigma):
+    """One segment of the duration-prior programme: best start for every end."""
+    n = len(g)
+    d = np.subtract.outer(np.arange(n), np.arange(n))  # d[e, s] = e - s
+    ok = d >= w
+    ld = np.log(np.maximum(d, 1))
+    dens = -0.5 * ((ld - mu) / sigma) ** 2 - ld - np.log(sigma)
+    m = np.where(ok, g[None, :] + dens, -np.inf)
+    arg = np.argmax(m, axis=1)
+    best = m[np.arange(n), arg]
+    new = np.where(np.isfinite(best), cum_c + best, -np.inf)
+    return new, np.where(np.isfinite(best), arg, 0).astype(np.int64)
+
+
+#: spread of the log duration of a phase seen once (duration prior of ``decode``)
+SINGLE_DURATION_SIGMA = 0.3
+
+
+def _slot_log_normals(seq, labels, boundaries, lengths, ratio, index):
+    """``(mu, sigma)`` of the log length (model steps) of every segment of ``seq``.
+
+    Pooled over the labelled trajectories whose label sequence is ``seq``;
+    sigma is floored at 0.1, and is :data:`SINGLE_DURATION_SIGMA` for a
+    sequence seen once.
+    """
+    rows = []
+    for lab, b, n in zip(labels, boundaries, lengths, strict=True):
+        if tuple(s_ for s_ in lab if s_ in index) != tuple(seq) or len(lab) != len(seq):
+            continue
+        edges = np.concatenate([[0], b, [n]]).astype(np.float64) * ratio
+        rows.append(np.log(np.maximum(np.diff(edges), 1.0)))
+    if not rows:
+        return None
+    r = np.asarray(rows)
+    sig = r.std(axis=0, ddof=1) if len(r) > 1 else np.full(r.shape[1], SINGLE_DURATION_SIGMA)
+    return [[float(m), float(max(v, 0.1))] for m, v in zip(r.mean(axis=0), sig, strict=True)]
 
 
 class NeuralSegmenter(Segmenter):
@@ -316,7 +366,7 @@ class NeuralSegmenter(Segmenter):
     seed : int
     progress : bool
         Show tqdm progress bars.
-    features : {"auto", "kinematic", "speed"}
+    features : {"auto", "kinematic", "speed", "motion"}
         Input channels (see :func:`features`). ``"auto"``: ``"kinematic"``
         for :meth:`fit` (the paper's synthetic protocol, as in Table 1) and
         ``"speed"`` for :meth:`fit_recordings`, where real speeds differ in
@@ -329,6 +379,17 @@ class NeuralSegmenter(Segmenter):
         Tasks stitched by :meth:`fit_recordings`.
     finetune_epochs : int
         Epochs of the ``finetune`` option.
+    duration_prior : bool
+        With ``decode``: add a log-normal prior on every segment's length,
+        fitted per label sequence and position on the training recordings
+        (see :func:`decode_sequences`).
+    decode_scale : float or None
+        With ``decode``: factor on the network's per-step log-probabilities
+        in the decoder. Neighbouring outputs see nearly the same input
+        window, so summing them counts the same evidence many times and
+        drowns the sequence and duration priors. None: ``2 /
+        receptive_field()`` for the TCN (one observation per half receptive
+        field), 0.02 for the BiGRU.
     """
 
     supervised = True
@@ -367,6 +428,8 @@ class NeuralSegmenter(Segmenter):
         transfer: str = "stats,rest,augment,calibrate,finetune",
         stitched_n: int = 400,
         finetune_epochs: int = 10,
+        duration_prior: bool = True,
+        decode_scale: float | None = None,
     ) -> None:
         self.arch = arch
         self.width = width
@@ -393,6 +456,8 @@ class NeuralSegmenter(Segmenter):
         self.transfer = transfer
         self.stitched_n = stitched_n
         self.finetune_epochs = finetune_epochs
+        self.duration_prior = duration_prior
+        self.decode_scale = decode_scale
 
     @classmethod
     def _get_test_params(cls) -> dict:
@@ -441,6 +506,10 @@ class NeuralSegmenter(Segmenter):
         from ..transfer import parse_transfer
 
         parse_transfer(self.transfer)
+        if self.decode_scale is not None and not (
+            np.isfinite(self.decode_scale) and self.decode_scale > 0
+        ):
+            raise ValueError(f"decode_scale must be > 0 or None; got {self.decode_scale!r}")
         for name in ("stitched_n", "finetune_epochs"):
             v = getattr(self, name)
             if int(v) != v or v < 1:
@@ -451,6 +520,12 @@ class NeuralSegmenter(Segmenter):
         if self.arch != "tcn":
             return -1
         return 1 + (self.kernel - 1) * (2**self.depth - 1)
+
+    def _decode_scale(self) -> float:
+        if self.decode_scale is not None:
+            return float(self.decode_scale)
+        rf = self.receptive_field()
+        return 2.0 / rf if rf > 0 else 0.02
 
     def _torch(self):
         import torch
@@ -804,6 +879,10 @@ class NeuralSegmenter(Segmenter):
             # half the shortest segment seen, so a shorter one is still possible
             "min_len": [max(1, int(0.5 * shortest.get(c, 2.0))) for c in self.classes_],
         }
+        if self.duration_prior:
+            self.grammar_["log_dur"] = [
+                _slot_log_normals(q, labels, boundaries, lengths, ratio, index) for q in counts
+            ]
 
     def calibrate(self, X, boundaries, dt=None) -> NeuralSegmenter:
         """Choose the threshold and minimum distance on labelled trajectories.
@@ -1025,7 +1104,15 @@ class NeuralSegmenter(Segmenter):
         log_pb = -np.logaddexp(0.0, -o[0].astype(np.float64))  # log sigmoid
         index = {c: i for i, c in enumerate(self.classes_)}
         seqs = [[index[c] for c in q] for q in grammar["sequences"]]
-        b, q = decode_sequences(logp, log_pb, seqs, grammar["log_prior"], grammar["min_len"])
+        a = self._decode_scale()
+        b, q = decode_sequences(
+            a * logp,
+            a * log_pb,
+            seqs,
+            grammar["log_prior"],
+            grammar["min_len"],
+            grammar.get("log_dur"),
+        )
         return (b, q) if with_sequence else b
 
     def predict_labels(self, X, dt=None) -> list[list[str]]:
