@@ -52,9 +52,14 @@ VARIANTS = {
     "all": ("speed", "stats,rest,augment,finetune,decode"),
     "all+template": ("speed", "stats,template,rest,augment,finetune,decode"),
     "all+smooth": ("speed", "stats,smooth,rest,augment,finetune,decode"),
+    "all+periodic": ("periodic", "stats,rest,augment,finetune,decode"),
     "all+template+smooth": ("speed", "stats,template,smooth,rest,augment,finetune,decode"),
-    "all+template+smooth-decode": (
-        "speed",
+    "all+template+smooth+periodic": (
+        "periodic",
+        "stats,template,smooth,rest,augment,finetune,decode",
+    ),
+    "all+template+smooth+periodic-decode": (
+        "periodic",
         "stats,template,smooth,rest,augment,calibrate,finetune",
     ),
 }

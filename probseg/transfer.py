@@ -40,7 +40,9 @@ the augmentations that cover what the library cannot:
     (used by the neural detector) boundaries decoded from the per-step label
     probabilities under the label sequences of the training recordings
     (:func:`probseg.segmenters.neural.decode_sequences`), instead of peaks of
-    the boundary probability above a threshold.
+    the boundary probability above a threshold; with a log-normal prior on
+    every segment's length, fitted per sequence and position on the same
+    recordings (``duration_prior``, ``decode_scale`` of the detector).
 
 :func:`recording_statistics` measures what the options use;
 :func:`stitch_like` generates the tasks; :func:`augment` is applied to any

@@ -128,3 +128,39 @@ def test_bad_input(tmp_path, data, fitted):
 def test_bigru_runs(data):
     seg = NeuralSegmenter(**{**TINY, "arch": "bigru", "epochs": 2}).fit(data[0])
     assert len(seg.predict(data[1])) == len(data[1])
+
+
+def test_periodicity_against_a_direct_sum_and_on_known_movements():
+    from probseg.segmenters.neural import periodicity
+
+    rng = np.random.default_rng(0)
+    dt, period = 0.02, 50
+    t = np.arange(400)
+    circle = np.stack([np.cos(2 * np.pi * t / period), np.sin(2 * np.pi * t / period), 0 * t], 1)
+    s = np.linspace(0, 1, 400)[:, None]
+    reach = np.array([0.3, -0.2, 0.1]) * (10 * s**3 - 15 * s**4 + 6 * s**5)
+    window, lags = 150, (15, 120)
+    for x in (circle, reach):
+        v = np.gradient(x, dt, axis=0)
+        out = periodicity(v, window, lags)
+        assert out.shape == (400, 2) and np.isfinite(out).all()
+        # the score at one step, summed out directly
+        i = 200
+
+        def r(lag, v=v, i=i):
+            taus = [u for u in range(400 - lag) if abs(u + lag // 2 - i) <= window // 2]
+            taus = [u for u in taus if i - window // 2 <= u + lag // 2 <= i + window // 2]
+            a, b = v[taus], v[[u + lag for u in taus]]
+            return (a * b).sum() / np.sqrt((a * a).sum() * (b * b).sum())
+
+        want = max(min(r(lag), -r(max(1, lag // 2))) for lag in range(lags[0], lags[1] + 1))
+        np.testing.assert_allclose(out[i, 0], want, atol=1e-9)
+        if x is circle:
+            assert out[i, 0] > 0.99
+            assert abs(out[i, 1] * lags[1] - period) <= 1
+        else:
+            assert out[100:300, 0].max() < 0.05  # a reach never reverses
+    # rest (pure noise) scores low, and too short an input gives zeros
+    noise = periodicity(1e-4 * rng.standard_normal((400, 3)), window, lags)
+    assert np.median(noise[:, 0]) < 0.3
+    np.testing.assert_array_equal(periodicity(np.ones((10, 3)), window, lags), 0.0)

@@ -324,8 +324,8 @@ def test_neural_calibrate_sets_the_decision_on_given_data(recset):
 
     m = NeuralSegmenter(transfer="stats", **TINY).fit_recordings(recset, [0, 1, 2])
     assert m.calibrated_on_.startswith("validation split")
-    # features="auto": the speed channels for recordings, the kinematic ones for fit
-    assert m.features_ == "speed" and m.net_.inp.in_channels == 13
+    # features="auto": the periodic channels for recordings, the kinematic ones for fit
+    assert m.features_ == "periodic" and m.net_.inp.in_channels == 15
     X = [r.data for r in recset.recordings]
     B = [r.boundaries for r in recset.recordings]
     m.calibrate(X, B, dt=DT)
@@ -495,6 +495,34 @@ def test_neural_decode_follows_the_training_sequences(recset, tmp_path):
     m.fit([x], [recset.recordings[3].boundaries], [recset.recordings[3].labels], dt=DT)
     assert m.grammar_ is None
     assert m.features_ == "kinematic" and m.net_.inp.in_channels == 10
+
+
+def test_neural_recordings_pipeline_with_every_stitching_option(recset, tmp_path):
+    from probseg.segmenters.base import Segmenter
+    from probseg.segmenters.neural import NeuralSegmenter
+
+    opts = "stats,template,smooth,rest,augment,finetune,decode"
+    m = NeuralSegmenter(transfer=opts, features="periodic", decode_scale=0.05, **TINY)
+    m.fit_recordings(recset, [0, 1, 2])
+    assert m.net_.inp.in_channels == 15
+    # the duration prior: one (mu, sigma) per segment of the one sequence, in
+    # model steps, near the training recordings' own lengths
+    (dur,) = m.grammar_["log_dur"]
+    lengths = np.array(
+        [[e - s for s, e, _ in recset.recordings[i].segments] for i in range(3)], dtype=float
+    )
+    np.testing.assert_allclose([d[0] for d in dur], np.log(lengths).mean(axis=0), atol=1e-9)
+    x = recset.recordings[3].data
+    b = m.predict([x], dt=DT)[0]
+    assert len(b) == 2
+    path = tmp_path / "periodic.npz"
+    m.save(path)
+    back = Segmenter.load(path)
+    assert back.decode_scale == 0.05 and back.features_ == "periodic"
+    np.testing.assert_array_equal(back.predict([x], dt=DT)[0], b)
+    # without the prior the grammar carries none
+    m2 = NeuralSegmenter(transfer="stats,decode", duration_prior=False, **TINY)
+    assert "log_dur" not in m2.fit_recordings(recset, [0, 1, 2]).grammar_
 
 
 def test_transfer_benchmark_end_to_end_and_resume(tmp_path, recset, capsys):

@@ -59,13 +59,17 @@ from .._validation import seconds_to_samples
 from ..metrics import f_score
 from .base import Segmenter, checked_boundaries, peaks_to_boundaries, resample
 
-__all__ = ["NeuralSegmenter", "decode_sequences", "features"]
+__all__ = ["NeuralSegmenter", "decode_sequences", "features", "periodicity"]
 
 ARCHS = ("tcn", "bigru")
 _WEIGHTS_PREFIX = "weights/"
 
 
-FEATURE_SETS = {"kinematic": 10, "speed": 13, "motion": 10}
+FEATURE_SETS = {"kinematic": 10, "speed": 13, "motion": 10, "periodic": 15}
+
+#: ``"periodic"`` features: window and lags of the local autocorrelation (seconds)
+PERIODIC_WINDOW_S = 4.0
+PERIODIC_LAGS_S = (0.3, 3.0)
 
 
 def _moving_mean(a: np.ndarray, w: int) -> np.ndarray:
@@ -73,6 +77,69 @@ def _moving_mean(a: np.ndarray, w: int) -> np.ndarray:
         return a
     c = np.cumsum(np.pad(a, (w // 2 + 1, w - 1 - w // 2), mode="edge"))
     return (c[w:] - c[:-w])[: len(a)] / w
+
+
+def periodicity(v: np.ndarray, window: int, lags: tuple[int, int]) -> np.ndarray:
+    """How much the movement around every step repeats itself, and at what lag.
+
+    ``r_l(t)`` is the normalised correlation of the velocity with itself ``l``
+    steps later, over the pairs whose midpoint lies within ``window`` steps
+    centred on ``t``. A repeated stroke or circle correlates at its period
+    ``l`` and anti-correlates at half of it, which a single reach (its
+    velocity keeps one direction) never does, so the score is ``max_l
+    min(r_l, -r_{l/2})`` over ``l`` in ``lags``: near 1 inside an
+    oscillation, at most 0 in a reach or a rest.
+
+    Parameters
+    ----------
+    v : ndarray, shape (T, D)
+        Velocity.
+    window : int
+        Steps of the centred window.
+    lags : (int, int)
+        Smallest and largest period tried, in steps.
+
+    Returns
+    -------
+    ndarray, shape (T, 2)
+        The score and the best period over ``lags[1]`` (0 where no lag fits).
+    """
+    t = len(v)
+    lo, hi = max(2, int(lags[0])), max(2, int(lags[1]))
+    out = np.zeros((t, 2))
+    if t < lo + 2:
+        return out
+    e = (v * v).sum(axis=1)
+
+    def corr(lag):
+        n = t - lag
+        prod = (v[:n] * v[lag:]).sum(axis=1)
+        # pairs (tau, tau + lag) with midpoint tau + lag / 2 in [t - w/2, t + w/2]
+        start = np.clip(np.arange(t) - window // 2 - lag // 2, 0, n)
+        stop = np.clip(np.arange(t) + window // 2 - lag // 2 + 1, 0, n)
+        cp = np.concatenate([[0.0], np.cumsum(prod)])
+        ca = np.concatenate([[0.0], np.cumsum(e[:n])])
+        cb = np.concatenate([[0.0], np.cumsum(e[lag:])])
+        num = cp[stop] - cp[start]
+        den = np.sqrt(np.maximum((ca[stop] - ca[start]) * (cb[stop] - cb[start]), 1e-300))
+        r = np.where(stop - start > 0, num / den, 0.0)
+        return np.where(den > 1e-150, r, 0.0)
+
+    cache: dict[int, np.ndarray] = {}
+    best = np.full(t, -np.inf)
+    arg = np.zeros(t)
+    for lag in range(lo, min(hi, t - 2) + 1):
+        half = max(1, lag // 2)
+        for q in (lag, half):
+            if q not in cache:
+                cache[q] = corr(q)
+        score = np.minimum(cache[lag], -cache[half])
+        better = score > best
+        best = np.where(better, score, best)
+        arg = np.where(better, lag, arg)
+    out[:, 0] = np.where(np.isfinite(best), best, 0.0)
+    out[:, 1] = np.where(np.isfinite(best), arg / hi, 0.0)
+    return out
 
 
 def features(
@@ -84,7 +151,7 @@ def features(
     ----------
     x : ndarray, shape (T, 3)
     dt : float
-    kind : {"kinematic", "speed", "motion"}
+    kind : {"kinematic", "speed", "motion", "periodic"}
         ``"kinematic"``: position minus its mean (3), velocity (3),
         acceleration (3), speed (1). ``"speed"`` adds three channels that
         expose the speed whatever its scale: the speed divided by the
@@ -92,13 +159,16 @@ def features(
         at 1e-3) and its running mean over ``window`` samples (default
         0.5 s), which stays high through an oscillation and drops in a rest.
         ``"motion"``: the ``"speed"`` channels without the position, so the
-        input does not change when the workspace moves.
+        input does not change when the workspace moves. ``"periodic"``: the
+        ``"speed"`` channels and the two of :func:`periodicity` (window
+        ``PERIODIC_WINDOW_S``, periods ``PERIODIC_LAGS_S``), which tell a
+        repeated stroke or circle from a single reach.
     window : int, optional
         Samples of the running mean (``"speed"`` and ``"motion"``).
 
     Returns
     -------
-    ndarray, shape (T, 10), (T, 13) or (T, 10), float32
+    ndarray, shape (T, FEATURE_SETS[kind]), float32
     """
     if kind not in FEATURE_SETS:
         raise ValueError(f"features must be one of {tuple(FEATURE_SETS)}; got {kind!r}")
@@ -107,11 +177,16 @@ def features(
     acc = np.gradient(vel, dt, axis=0) if len(x) > 1 else np.zeros_like(x)
     speed = np.linalg.norm(vel, axis=1, keepdims=True)
     parts = [pos, vel, acc, speed] if kind != "motion" else [vel, acc, speed]
-    if kind in ("speed", "motion"):
+    if kind in ("speed", "motion", "periodic"):
         top = float(np.percentile(speed, 95)) if len(speed) else 0.0
         rel = speed / top if top > 0 else np.zeros_like(speed)
         w = int(window) if window is not None else max(1, int(round(0.5 / dt)))
         parts += [rel, np.log(np.maximum(rel, 1e-3)), _moving_mean(rel[:, 0], w)[:, None]]
+    if kind == "periodic":
+        # window and lags in seconds; steps when ``window`` is given (no dt)
+        per_s = 1.0 / dt if window is None else w / 0.5
+        lags = (PERIODIC_LAGS_S[0] * per_s, PERIODIC_LAGS_S[1] * per_s)
+        parts.append(periodicity(vel, max(3, int(round(PERIODIC_WINDOW_S * per_s))), lags))
     return np.concatenate(parts, axis=1).astype(np.float32)
 
 
@@ -366,15 +441,16 @@ class NeuralSegmenter(Segmenter):
     seed : int
     progress : bool
         Show tqdm progress bars.
-    features : {"auto", "kinematic", "speed", "motion"}
+    features : {"auto", "kinematic", "speed", "motion", "periodic"}
         Input channels (see :func:`features`). ``"auto"``: ``"kinematic"``
         for :meth:`fit` (the paper's synthetic protocol, as in Table 1) and
-        ``"speed"`` for :meth:`fit_recordings`, where real speeds differ in
-        scale from stitched ones (measured by ``benchmarks.transfer``).
+        ``"periodic"`` for :meth:`fit_recordings`, where real speeds differ in
+        scale from stitched ones and a periodic phase must be told from the
+        reach before it (measured by ``benchmarks.transfer``).
     transfer : str
         Options of :meth:`fit_recordings`, a comma-separated subset of
-        ``stats, rest, augment, calibrate, finetune`` (or ``all``,
-        ``none``); see :mod:`probseg.transfer`. :meth:`fit` ignores it.
+        :data:`probseg.transfer.TRANSFER_OPTIONS` (or ``all``, ``none``); see
+        :mod:`probseg.transfer`. :meth:`fit` ignores it.
     stitched_n : int
         Tasks stitched by :meth:`fit_recordings`.
     finetune_epochs : int
@@ -386,10 +462,12 @@ class NeuralSegmenter(Segmenter):
     decode_scale : float or None
         With ``decode``: factor on the network's per-step log-probabilities
         in the decoder. Neighbouring outputs see nearly the same input
-        window, so summing them counts the same evidence many times and
-        drowns the sequence and duration priors. None: ``2 /
-        receptive_field()`` for the TCN (one observation per half receptive
-        field), 0.02 for the BiGRU.
+        window, so their sum counts the same evidence many times over and
+        outweighs the sequence and duration priors; a factor below 1 gives
+        the priors more say. None: ``2 / receptive_field()`` for the TCN (one
+        observation per half receptive field), 0.02 for the BiGRU. Default
+        1: on the grating recordings the duration prior then overrules a
+        label head that is right (``benchmarks.transfer``).
     """
 
     supervised = True
@@ -425,11 +503,11 @@ class NeuralSegmenter(Segmenter):
         seed: int = 0,
         progress: bool = False,
         features: str = "auto",
-        transfer: str = "stats,rest,augment,calibrate,finetune",
+        transfer: str = "stats,template,smooth,rest,augment,finetune,decode",
         stitched_n: int = 400,
         finetune_epochs: int = 10,
         duration_prior: bool = True,
-        decode_scale: float | None = None,
+        decode_scale: float | None = 1.0,
     ) -> None:
         self.arch = arch
         self.width = width
@@ -608,7 +686,7 @@ class NeuralSegmenter(Segmenter):
         step = self.model_dt_ if self.model_dt_ is not None else 1.0
         window = None if self.model_dt_ is not None else 25
         if self.features == "auto":
-            self.features_ = "speed" if getattr(self, "_from_recordings", False) else "kinematic"
+            self.features_ = "periodic" if getattr(self, "_from_recordings", False) else "kinematic"
         else:
             self.features_ = self.features
         raw = [features(x, step, self.features_, window) for x in Xm]
