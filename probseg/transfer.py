@@ -617,22 +617,8 @@ def _sample_task(model, lib, seq: list[int], durs: list[int], rng):
     k_seq = np.asarray(seq)
     steps = np.asarray(durs, dtype=np.int64)
     n = len(seq)
-    d = lib.n_dofs
-    eps = rng.standard_normal((n + 1, d))
-    starts = np.empty((n, d))
-    ends = np.empty((n, d))
-    starts[0] = model.start_mean[k_seq[0]] + model.start_chol[k_seq[0]] @ eps[0]
-    for i in range(1, n):
-        a, b = k_seq[i - 1], k_seq[i]
-        # junction law of a -> b (also for pairs the graph would not join)
-        pe = np.linalg.inv(model.end_chol[a] @ model.end_chol[a].T)
-        ps = np.linalg.inv(model.start_chol[b] @ model.start_chol[b].T)
-        cov = np.linalg.inv(pe + ps)
-        cov = 0.5 * (cov + cov.T)
-        mean = cov @ (pe @ model.end_mean[a] + ps @ model.start_mean[b])
-        starts[i] = mean + np.linalg.cholesky(cov) @ eps[i]
-        ends[i - 1] = starts[i]
-    ends[-1] = model.end_mean[k_seq[-1]] + model.end_chol[k_seq[-1]] @ eps[n]
+    # junction laws of every pair, also for pairs the graph would not join
+    starts, ends = _junction_points(model, seq, rng)
     plan = {
         "seqs": [k_seq],
         "steps": [steps],

@@ -30,12 +30,15 @@ it does not give the architecture. probseg's detector:
   trains on tasks stitched from a library of labelled recordings' segments
   and can bring the stitched data and the decision closer to the
   recordings (the ``transfer`` options of :mod:`probseg.transfer`:
-  recording statistics, rests, augmentation, calibration on the recordings,
-  fine-tuning on them, and decoding under their label sequences with
-  :func:`decode_sequences`). Labels that occur only in recordings the
-  detector was not trained on cannot be predicted: their segments get the
-  nearest known label, and sequence decoding only produces the training
-  recordings' sequences.
+  recording statistics and whole-recording duration templates,
+  velocity-continuous junctions, rests, augmentation, calibration on the
+  recordings, fine-tuning on them, and decoding under their label sequences
+  and segment lengths with :func:`decode_sequences`). There the input
+  features default to ``"periodic"``: the speed channels plus
+  :func:`periodicity`, a local autocorrelation score of the velocity.
+  Labels that occur only in recordings the detector was not trained on
+  cannot be predicted: their segments get the nearest known label, and
+  sequence decoding only produces the training recordings' sequences.
 
 Training runs on the CPU by default (``device="auto"`` takes a GPU when one is
 present), batched with padding and bucketing by length, with a validation
