@@ -717,7 +717,10 @@ def run_real(args, path: str, entries, result: Result) -> None:
                     predict_s += time.perf_counter() - t0
                     if labels is not None:
                         lab = model.predict_labels([ts.X[i]], dt=dt_i)[0]
-                        labels[i] = [f"fold{k}:{s}" for s in lab]  # names differ per fold
+                        # a learned library names its primitives anew in every
+                        # fold; a supervised segmenter uses the recordings' labels
+                        shared = getattr(model, "supervised", False)
+                        labels[i] = list(lab) if shared else [f"fold{k}:{s}" for s in lab]
             except Exception as exc:
                 info["error"] = f"fold {k}: predict: {_describe(exc)}"
                 break

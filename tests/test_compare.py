@@ -80,6 +80,9 @@ def spy_module(tmp_path_factory):
 
             class StitchedSpy(Spy):
                 trains_on_stitched = True
+
+            class LabelledSpy(Spy):
+                supervised = True
             """
         )
     )
@@ -199,6 +202,33 @@ def test_compare_real_recordings(tmp_path, toy_library, spy_module, monkeypatch)
     assert [p["n"] for p in stitched] == [7, 7, 7] and {p["dt"] for p in stitched} == {0.01}
     md = (tmp_path / "res" / "compare.md").read_text()
     assert "6 recordings, 3 leave-one-group-out folds" in md
+
+
+def test_compare_real_label_names_per_fold(tmp_path, toy_library, spy_module, monkeypatch):
+    """A learned library names its primitives anew in every fold; labels learned
+    from the recordings keep the recordings' names across folds."""
+    from probseg.metrics import label_scores
+
+    monkeypatch.syspath_prepend(str(spy_module))
+    folder = make_recordings(toy_library, tmp_path / "recs")
+    args = ["--real", str(folder), "--out", str(tmp_path / "res"), "--no-progress"]
+    args += ["--segmenters", "compare_spies:Spy,compare_spies:LabelledSpy"]
+    assert compare.main(args) == 0
+    rows = [r for r in read_rows(tmp_path / "res" / "compare.csv") if r["headline"] == "True"]
+    got = {r["segmenter"]: float(r["label_ari"]) for r in rows}
+    rs = load_recordings(folder)
+    fold_of = {int(i): k for k, (_tr, te) in enumerate(rs.folds()) for i in te}
+    tb = [r.boundaries for r in rs]
+    tl = [r.labels for r in rs]
+    pb = [np.arange(1, 3) * len(r.data) // 3 for r in rs]
+    n = [len(r.data) for r in rs]
+    shared = [["p0", "p1", "p0"] for _ in rs]
+    per_fold = [[f"fold{fold_of[i]}:{s}" for s in q] for i, q in enumerate(shared)]
+    want_shared = label_scores(tb, tl, pb, shared, n).ari
+    want_fold = label_scores(tb, tl, pb, per_fold, n).ari
+    assert abs(want_shared - want_fold) > 1e-3  # the two conventions differ here
+    assert got["compare_spies:LabelledSpy"] == pytest.approx(want_shared, abs=1e-6)
+    assert got["compare_spies:Spy"] == pytest.approx(want_fold, abs=1e-6)
 
 
 def test_compare_real_one_at_a_time_and_no_dt(tmp_path, toy_library):
