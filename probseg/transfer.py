@@ -181,9 +181,7 @@ class RecordingStatistics:
 
     def log_normal(self, label: str) -> tuple[float, float]:
         """``(mu, sigma)`` of the log duration of ``label`` (sigma floored at 0.1)."""
-        d = np.log(np.maximum(self.durations[label], 2.0))
-        sig = float(d.std(ddof=1)) if len(d) > 1 else 0.2
-        return float(d.mean()), max(sig, 0.1)
+        return _log_normal(self.durations[label])
 
 
 def recording_statistics(recordings, indices=None) -> RecordingStatistics:

@@ -164,3 +164,20 @@ def test_periodicity_against_a_direct_sum_and_on_known_movements():
     noise = periodicity(1e-4 * rng.standard_normal((400, 3)), window, lags)
     assert np.median(noise[:, 0]) < 0.3
     np.testing.assert_array_equal(periodicity(np.ones((10, 3)), window, lags), 0.0)
+
+
+def test_feature_sets_have_their_documented_channels():
+    from probseg.segmenters.neural import FEATURE_SETS, features
+
+    rng = np.random.default_rng(1)
+    x = np.cumsum(rng.standard_normal((300, 3)), axis=0) * 1e-3
+    for kind, n in FEATURE_SETS.items():
+        f = features(x, 0.02, kind)
+        assert f.shape == (300, n) and f.dtype == np.float32 and np.isfinite(f).all()
+    # the motion channels do not see where the workspace is; the others do
+    moved = x + np.array([0.3, -0.2, 0.5])
+    np.testing.assert_allclose(features(moved, 0.02, "motion"), features(x, 0.02, "motion"),
+                               atol=1e-6)  # fmt: skip
+    np.testing.assert_array_equal(features(x, 0.02, "speed")[:, 3:], features(x, 0.02, "motion"))
+    with pytest.raises(ValueError, match="features must be one of"):
+        features(x, 0.02, "fourier")
