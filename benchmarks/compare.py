@@ -43,7 +43,8 @@ names. In every fold each segmenter gets the training recordings only
 ``Segmenter.fit_recordings``: classic detectors tune their settings on them,
 the EM learner fits on them, and a segmenter that declares
 ``trains_on_stitched = True`` (the neural detector) trains on
-``--stitched-n`` tasks stitched from a library of their labelled segments,
+tasks stitched from a library of their labelled segments (``--stitched-n``,
+default the segmenter's own setting, e.g. ``neural.stitched_n``),
 with the options of its ``transfer`` setting (:mod:`probseg.transfer`).
 Every test recording is predicted at its own ``dt``; scores are
 micro-averaged over the test recordings of all folds, each with its own
@@ -109,8 +110,6 @@ NO_DT_FRACTIONS = (0.02, 0.04)
 #: stays within about 5 minutes on 2 cores
 DEFAULT_N_TRAIN = 500
 DEFAULT_N_TEST = 200
-#: tasks stitched for segmenters that train on stitched data in --real runs
-DEFAULT_STITCHED_N = 400
 #: trajectories per predict call (for the progress bar)
 PREDICT_CHUNK = 10
 GROUPS = {"ruptures": ("kernelcpd", "pelt")}
@@ -977,8 +976,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--stitched-n",
         type=int,
-        default=DEFAULT_STITCHED_N,
-        help="tasks stitched per fold for segmenters with trains_on_stitched (--real)",
+        default=None,
+        help="tasks stitched per fold for segmenters with trains_on_stitched (--real); "
+        "default: the segmenter's own setting (the neural detector's stitched_n)",
     )
     ap.add_argument("--out", default="results", help="output folder")
     ap.add_argument("--cache", default="data_cache", help="data-set cache folder")

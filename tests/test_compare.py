@@ -200,6 +200,14 @@ def test_compare_real_recordings(tmp_path, toy_library, spy_module, monkeypatch)
     # the hook: trained on 7 tasks stitched from a library of the training segments
     stitched = [json.loads(line) for line in logs["stitched"].read_text().splitlines()]
     assert [p["n"] for p in stitched] == [7, 7, 7] and {p["dt"] for p in stitched} == {0.01}
+    # without --stitched-n the segmenter's own default is used (200 for this class)
+    logs["stitched"].unlink()
+    args2 = ["--real", str(folder), "--out", str(tmp_path / "res2"), "--no-progress"]
+    args2 += ["--segmenters", "compare_spies:StitchedSpy"]
+    args2 += ["--param", f"compare_spies:StitchedSpy.log={json.dumps(str(logs['stitched']))}"]
+    assert compare.main(args2) == 0
+    stitched = [json.loads(line) for line in logs["stitched"].read_text().splitlines()]
+    assert [p["n"] for p in stitched] == [200, 200, 200]
     md = (tmp_path / "res" / "compare.md").read_text()
     assert "6 recordings, 3 leave-one-group-out folds" in md
 
