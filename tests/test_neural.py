@@ -181,3 +181,13 @@ def test_feature_sets_have_their_documented_channels():
     np.testing.assert_array_equal(features(x, 0.02, "speed")[:, 3:], features(x, 0.02, "motion"))
     with pytest.raises(ValueError, match="features must be one of"):
         features(x, 0.02, "fourier")
+
+
+def test_decode_scale_none_counts_one_observation_per_half_receptive_field():
+    from probseg.segmenters.neural import NeuralSegmenter
+
+    tcn = NeuralSegmenter(depth=4, kernel=3, decode_scale=None)
+    assert tcn.receptive_field() == 1 + 2 * 15
+    assert tcn._decode_scale() == pytest.approx(2 / 31)
+    assert NeuralSegmenter(arch="bigru", decode_scale=None)._decode_scale() == 0.02
+    assert NeuralSegmenter()._decode_scale() == 1.0
