@@ -337,6 +337,7 @@ def decode_sequences(logp, log_pb, sequences, log_prior=None, min_len=None, log_
     pos = np.arange(t + 1)
     bonus = np.concatenate([log_pb, [-np.inf]])  # a boundary at T is not interior
     best = (-np.inf, np.zeros(0, dtype=np.int64), -1)
+    lag = log_lag = None  # the (T+1, T+1) lag matrix of the duration prior, made once
     for q, seq in enumerate(sequences):
         if int(mins[list(seq)].sum()) > t:
             continue
@@ -349,7 +350,10 @@ def decode_sequences(logp, log_pb, sequences, log_prior=None, min_len=None, log_
             if j == 0:
                 g[1:] = -np.inf  # the first segment starts at 0
             if durs is not None:
-                a, arg = _duration_step(g, cum[c], int(mins[c]), *durs[j])
+                if lag is None:
+                    lag = np.subtract.outer(pos, pos)
+                    log_lag = np.log(np.maximum(lag, 1))
+                a, arg = _duration_step(g, cum[c], int(mins[c]), *durs[j], lag, log_lag)
                 back.append(arg)
                 continue
             m = np.maximum.accumulate(g)
@@ -368,12 +372,14 @@ def decode_sequences(logp, log_pb, sequences, log_prior=None, min_len=None, log_
     return best[1], best[2]
 
 
-def _duration_step(g, cum_c, w, mu, sigma):
-    """One segment of the duration-prior programme: best start for every end."""
+def _duration_step(g, cum_c, w, mu, sigma, d, ld):
+    """One segment of the duration-prior programme: best start for every end.
+
+    ``d[e, s] = e - s`` and ``ld`` its log (floored at 0), shared by all
+    segments of a decoding.
+    """
     n = len(g)
-    d = np.subtract.outer(np.arange(n), np.arange(n))  # d[e, s] = e - s
     ok = d >= w
-    ld = np.log(np.maximum(d, 1))
     dens = -0.5 * ((ld - mu) / sigma) ** 2 - ld - np.log(sigma)
     m = np.where(ok, g[None, :] + dens, -np.inf)
     arg = np.argmax(m, axis=1)
