@@ -121,21 +121,31 @@ def _smooth(s: np.ndarray, w: int) -> np.ndarray:
     return np.convolve(np.pad(s, (w // 2, w - 1 - w // 2), mode="edge"), k, mode="valid")
 
 
-def rest_mask(x: np.ndarray, rel: float = 0.05, smooth: int = 9) -> np.ndarray:
-    """Samples at rest: smoothed speed below ``rel`` x the 95th-percentile speed."""
-    s = _smooth(_speed(np.asarray(x, dtype=np.float64)), smooth)
+def rest_mask(
+    x: np.ndarray, rel: float = 0.05, smooth: int = 9, columns: int | None = None
+) -> np.ndarray:
+    """Samples at rest: smoothed speed below ``rel`` x the 95th-percentile speed.
+
+    ``columns``: the speed is that of the first ``columns`` columns (the
+    positions, when extra signals such as a force follow them); default all.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    s = _smooth(_speed(x if columns is None else x[:, :columns]), smooth)
     top = np.percentile(s, 95) if len(s) else 0.0
     if top <= 0:
         return np.ones(len(s), dtype=bool)
     return s < rel * top
 
 
-def trim_rests(x: np.ndarray, min_keep: int, rel: float = 0.05) -> tuple[int, int]:
+def trim_rests(
+    x: np.ndarray, min_keep: int, rel: float = 0.05, columns: int | None = None
+) -> tuple[int, int]:
     """``(head, tail)``: rest samples at the start and end of ``x``.
 
-    At least ``min_keep`` samples are left in between.
+    At least ``min_keep`` samples are left in between; ``columns`` as for
+    :func:`rest_mask`.
     """
-    m = rest_mask(x, rel)
+    m = rest_mask(x, rel, columns=columns)
     n = len(x)
     head = int(np.argmin(m)) if not m.all() else n
     tail = int(np.argmin(m[::-1])) if not m.all() else n
@@ -165,10 +175,15 @@ class RecordingStatistics:
     noise : float
         Sensor noise (standard deviation per axis) measured in the rests,
         from the median absolute deviation of successive differences (robust
-        to the slow drift of a hand coming to rest).
+        to the slow drift of a hand coming to rest); the mean over the
+        position columns.
     speed_p95 : float
         95th-percentile speed (units per sample).
     dt : float or None
+    noise_columns : ndarray or None
+        The same noise per column, when the recordings carry extra signals
+        beside the positions (their units differ); None otherwise, and then
+        ``noise`` applies to every column.
     """
 
     sequences: list[list[str]]
@@ -178,13 +193,21 @@ class RecordingStatistics:
     noise: float
     speed_p95: float
     dt: float | None = None
+    noise_columns: np.ndarray | None = None
+
+    @property
+    def noise_level(self):
+        """The noise to add to every sample: ``noise_columns`` or ``noise``."""
+        return self.noise if self.noise_columns is None else self.noise_columns
 
     def log_normal(self, label: str) -> tuple[float, float]:
         """``(mu, sigma)`` of the log duration of ``label`` (sigma floored at 0.1)."""
         return _log_normal(self.durations[label])
 
 
-def recording_statistics(recordings, indices=None) -> RecordingStatistics:
+def recording_statistics(
+    recordings, indices=None, position_columns: int | None = None
+) -> RecordingStatistics:
     """Measure :class:`RecordingStatistics` on some recordings (a fold's training side).
 
     Parameters
@@ -192,6 +215,10 @@ def recording_statistics(recordings, indices=None) -> RecordingStatistics:
     recordings : RecordingSet
     indices : sequence of int, optional
         Default all.
+    position_columns : int, optional
+        The first columns are positions and the rest extra signals (a
+        force): rests and speeds are measured on the positions, and the
+        noise per column. Default: every column is a position.
     """
     recs = recordings.recordings
     idx = range(len(recs)) if indices is None else [int(i) for i in indices]
@@ -203,22 +230,27 @@ def recording_statistics(recordings, indices=None) -> RecordingStatistics:
         seqs.append([lab for _s, _e, lab in r.segments])
         for s, e, lab in r.segments:
             durs.setdefault(lab, []).append(e - s)
-        h, t = trim_rests(r.data, min_keep=min(len(r.data), 8))
+        h, t = trim_rests(r.data, min_keep=min(len(r.data), 8), columns=position_columns)
         heads.append(h)
         tails.append(t)
-        mask = rest_mask(r.data)
+        mask = rest_mask(r.data, columns=position_columns)
         x = np.asarray(r.data, dtype=np.float64)
         if mask.sum() >= 20:
             # successive differences inside rests: 2 sigma^2 for white noise, and
             # a slow drift barely moves their median absolute deviation
             m2 = mask[1:] & mask[:-1]
             resid.append(np.diff(x, axis=0)[m2])
-        p95.append(np.percentile(_speed(x), 95))
-    noise = 0.0
+        p95.append(
+            np.percentile(_speed(x if position_columns is None else x[:, :position_columns]), 95)
+        )
+    d = recs[idx[0]].data.shape[1]
+    pc = d if position_columns is None else int(position_columns)
+    noise, per_col = 0.0, np.zeros(d)
     if resid:
         dif = np.concatenate(resid)
         mad = np.median(np.abs(dif - np.median(dif, axis=0)), axis=0)
-        noise = float(np.mean(1.4826 * mad / np.sqrt(2.0)))
+        per_col = 1.4826 * mad / np.sqrt(2.0)
+        noise = float(np.mean(per_col[:pc]))
     return RecordingStatistics(
         seqs,
         {k: np.asarray(v, dtype=np.float64) for k, v in durs.items()},
@@ -227,6 +259,7 @@ def recording_statistics(recordings, indices=None) -> RecordingStatistics:
         noise,
         float(np.median(p95)),
         recordings.dt,
+        per_col if pc < d else None,
     )
 
 
@@ -252,8 +285,9 @@ class AugmentConfig:
         the same movement on a tilted surface (three axes only).
     offset : float
         Standard deviation of a constant shift of every axis (data units).
-    noise : float
-        Standard deviation of white noise added to every sample (data units).
+    noise : float or ndarray
+        Standard deviation of white noise added to every sample (data
+        units), one for all columns or one per column.
     """
 
     warp: float = 0.15
@@ -262,7 +296,7 @@ class AugmentConfig:
     rotation_deg: float = 10.0
     tilt_deg: float = 30.0
     offset: float = 0.02
-    noise: float = 0.0
+    noise: float | np.ndarray = 0.0
 
     def validate(self) -> AugmentConfig:
         if not (np.isfinite(self.warp) and self.warp >= 0):
@@ -272,9 +306,11 @@ class AugmentConfig:
             if not (0 < lo <= hi):
                 raise ValueError(f"{name} must satisfy 0 < min <= max; got {(lo, hi)}")
         for name in ("rotation_deg", "tilt_deg", "offset", "noise"):
-            v = getattr(self, name)
-            if not (np.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} must be >= 0; got {v}")
+            v = np.asarray(getattr(self, name), dtype=np.float64)
+            if v.ndim > (1 if name == "noise" else 0) or not (
+                np.all(np.isfinite(v)) and np.all(v >= 0)
+            ):
+                raise ValueError(f"{name} must be >= 0 (noise: one or one per column); got {v}")
         return self
 
 
@@ -302,7 +338,11 @@ def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
 
 
 def augment(
-    x: np.ndarray, boundaries: np.ndarray, cfg: AugmentConfig, rng: np.random.Generator
+    x: np.ndarray,
+    boundaries: np.ndarray,
+    cfg: AugmentConfig,
+    rng: np.random.Generator,
+    position_columns: int | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """One random variant of a labelled trajectory.
 
@@ -313,6 +353,10 @@ def augment(
         Interior boundaries of ``x``.
     cfg : AugmentConfig
     rng : numpy Generator
+    position_columns : int, optional
+        The first columns are positions, the rest extra signals (a force):
+        rotations, tilt and offset move the positions only; time warp,
+        amplitude and noise apply to every column. Default: all positions.
 
     Returns
     -------
@@ -333,19 +377,29 @@ def augment(
     for i in range(1, len(nb)):  # keep every segment at least one sample long
         nb[i] = max(nb[i], nb[i - 1] + 1)
     nb = np.clip(nb, 1, m - 1)
+    p = d if position_columns is None else int(position_columns)
+    if not 0 <= p <= d:
+        raise ValueError(f"position_columns must lie in 0..{d} (x has {d} columns); got {p}")
+    noise = np.asarray(cfg.noise, dtype=np.float64)
+    if noise.ndim == 1 and len(noise) != d:
+        raise ValueError(f"cfg.noise has {len(noise)} values; x has {d} columns")
     centre = y.mean(axis=0)
     y = (y - centre) * rng.uniform(cfg.amplitude[0], cfg.amplitude[1], d)
-    if d >= 3 and cfg.rotation_deg > 0:
+    if p >= 3 and cfg.rotation_deg > 0:
         a = np.deg2rad(rng.uniform(-cfg.rotation_deg, cfg.rotation_deg))
         c, s = np.cos(a), np.sin(a)
         y[:, :2] = y[:, :2] @ np.array([[c, s], [-s, c]])
-    if d == 3 and cfg.tilt_deg > 0:
+    if p == 3 and cfg.tilt_deg > 0:
         phi = rng.uniform(0, 2 * np.pi)
         axis = np.array([np.cos(phi), np.sin(phi), 0.0])
-        y = y @ _rotation(axis, np.deg2rad(rng.uniform(-cfg.tilt_deg, cfg.tilt_deg))).T
-    y = y + centre + cfg.offset * rng.standard_normal(d)
-    if cfg.noise > 0:
-        y = y + cfg.noise * rng.standard_normal(y.shape)
+        y[:, :3] = (
+            y[:, :3] @ _rotation(axis, np.deg2rad(rng.uniform(-cfg.tilt_deg, cfg.tilt_deg))).T
+        )
+    shift = cfg.offset * rng.standard_normal(d)
+    shift[p:] = 0.0
+    y = y + centre + shift
+    if np.any(noise > 0):
+        y = y + noise * rng.standard_normal(y.shape)
     return y, np.unique(nb)
 
 
@@ -367,7 +421,14 @@ def auto_n_basis(durations: dict[str, np.ndarray]) -> dict[str, int]:
 
 
 def _library(
-    recordings, indices, stats: RecordingStatistics, rest: bool, n_basis, dt, sequences_given
+    recordings,
+    indices,
+    stats: RecordingStatistics,
+    rest: bool,
+    n_basis,
+    dt,
+    sequences_given,
+    columns: int | None = None,
 ):
     from .library import PrimitiveLibrary
 
@@ -384,7 +445,7 @@ def _library(
         for j, (s, e, lab) in enumerate(r.segments):
             seg = np.asarray(r.data[s:e], dtype=np.float64)
             if rest and (j == 0 or j == n_seg - 1):
-                h, t = trim_rests(seg, min_keep=max(nb_of(lab), len(seg) // 3))
+                h, t = trim_rests(seg, min_keep=max(nb_of(lab), len(seg) // 3), columns=columns)
                 if j == 0 and h:
                     seg = seg[h:]
                 if j == n_seg - 1 and t:
@@ -458,6 +519,7 @@ def stitch_like(
     n_basis: int | str = "auto",
     dt: float | None = None,
     augment_config: AugmentConfig | None = None,
+    position_columns: int | None = None,
 ) -> StitchLikeResult:
     """Stitched tasks from a library of some recordings' labelled segments.
 
@@ -482,6 +544,11 @@ def stitch_like(
     augment_config : AugmentConfig, optional
         Default: :class:`AugmentConfig` with the noise measured in the
         recordings.
+    position_columns : int, optional
+        The recordings' first columns are positions and the rest extra
+        signals, such as a measured force, that the ProMPs carry as further
+        DoFs (see :func:`recording_statistics` and :func:`augment`).
+        Default: every column is a position.
     """
     from .stitch import StitchConfig, stitch
 
@@ -492,8 +559,10 @@ def stitch_like(
     if int(n_tasks) != n_tasks or n_tasks < 1:
         raise ValueError(f"n_tasks must be a positive integer; got {n_tasks}")
     dt = recordings.dt if dt is None else float(dt)
-    stats = recording_statistics(recordings, idx)
-    lib = _library(recordings, idx, stats, "rest" in opts, n_basis, dt, "stats" in opts)
+    stats = recording_statistics(recordings, idx, position_columns)
+    lib = _library(
+        recordings, idx, stats, "rest" in opts, n_basis, dt, "stats" in opts, position_columns
+    )
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 7]))
     notes = []
     if "stats" in opts:
@@ -510,7 +579,7 @@ def stitch_like(
         cfg = StitchConfig(regime="rest").validate(lib)
         model = _Model(lib, cfg)
         plan_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 11]))
-        moving = _moving_durations(recordings, idx, "rest" in opts)
+        moving = _moving_durations(recordings, idx, "rest" in opts, position_columns)
         templates = [
             (q, dur) for q, dur in moving["per_recording"] if all(lab in known for lab in q)
         ]
@@ -548,8 +617,8 @@ def stitch_like(
     if "rest" in opts:
         X, B = _add_rests(X, B, stats, rng)
     if "augment" in opts:
-        acfg = augment_config or AugmentConfig(noise=stats.noise)
-        out = [augment(x, b, acfg, rng) for x, b in zip(X, B, strict=True)]
+        acfg = augment_config or AugmentConfig(noise=stats.noise_level)
+        out = [augment(x, b, acfg, rng, position_columns) for x, b in zip(X, B, strict=True)]
         X = [o[0] for o in out]
         B = [o[1] for o in out]
     elif stats.noise > 0:
@@ -564,7 +633,7 @@ def _log_normal(d: np.ndarray) -> tuple[float, float]:
     return float(d.mean()), max(sig, 0.1)
 
 
-def _moving_durations(recordings, indices, rest: bool) -> dict:
+def _moving_durations(recordings, indices, rest: bool, columns: int | None = None) -> dict:
     """Segment durations without the rests that ``rest`` cuts off and puts back.
 
     With ``rest`` the first segment loses the recording's head rest and the
@@ -578,7 +647,7 @@ def _moving_durations(recordings, indices, rest: bool) -> dict:
         q = [lab for _s, _e, lab in r.segments]
         d = [float(e - s) for s, e, _lab in r.segments]
         if rest:
-            h, t = trim_rests(r.data, min_keep=min(len(r.data), 8))
+            h, t = trim_rests(r.data, min_keep=min(len(r.data), 8), columns=columns)
             d[0] = max(0.0, d[0] - h)
             d[-1] = max(0.0, d[-1] - t)
         per.append((q, d))
@@ -716,11 +785,11 @@ def _add_rests(X, B, stats: RecordingStatistics, rng):
         t = int(round(t * rng.uniform(0.6, 1.4)))
         parts = [np.repeat(x[:1], h, axis=0), x, np.repeat(x[-1:], t, axis=0)]
         y = np.concatenate(parts, axis=0)
-        if stats.noise > 0 and (h or t):
+        if np.any(np.asarray(stats.noise_level) > 0) and (h or t):
             m = np.zeros(len(y), dtype=bool)
             m[:h] = True
             m[len(y) - t :] = True
-            y[m] += stats.noise * rng.standard_normal((int(m.sum()), y.shape[1]))
+            y[m] += stats.noise_level * rng.standard_normal((int(m.sum()), y.shape[1]))
         out_x.append(y)
         out_b.append(np.asarray(b, dtype=np.int64) + h)
     return out_x, out_b

@@ -349,7 +349,7 @@ def test_neural_fit_recordings_bad_input(recset):
         DT,
         "joint",
     )
-    with pytest.raises(ValueError, match="Cartesian positions \\(3 columns\\)"):
+    with pytest.raises(ValueError, match="Cartesian positions \\(3 columns, then optional"):
         NeuralSegmenter(**TINY).fit_recordings(joints)
     with pytest.raises(ValueError, match="at least one training recording"):
         NeuralSegmenter(**TINY).fit_recordings(recset, [])
@@ -563,3 +563,113 @@ def test_stitch_like_without_stats_allows_every_transition_when_the_graph_is_stu
     # with the recordings' own sequences the graph is not needed at all
     out = stitch_like(rs, n_tasks=6, seed=0, options="stats", n_basis=12)
     assert all(lab == ["reach", "wipe", "retract"] for lab in out.labels)
+
+
+# ------------------------------------------------- extra signals (a force)
+def _with_force(rec, rng, level=20.0, noise=0.05):
+    """The recording plus one force column: ``level`` while wiping, ramps of 10 samples."""
+    n = rec.n_steps
+    b = rec.boundaries
+    f = np.zeros(n)
+    f[b[0] : b[1]] = level
+    f = np.convolve(np.pad(f, 5, mode="edge"), np.ones(11) / 11, mode="valid")
+    f = f + noise * rng.standard_normal(n)
+    return Recording(rec.name, np.hstack([rec.data, f[:, None]]), rec.segments, group=rec.group)
+
+
+@pytest.fixture(scope="module")
+def recset_force(recset):
+    rng = np.random.default_rng(9)
+    return RecordingSet(
+        [_with_force(r, rng) for r in recset.recordings], DT, "cartesian", ["x", "y", "z", "f"]
+    )
+
+
+def test_statistics_measure_rests_on_positions_and_noise_per_column(recset, recset_force):
+    plain = recording_statistics(recset, [0, 1, 2])
+    st = recording_statistics(recset_force, [0, 1, 2], position_columns=3)
+    # the rests are those of the positions alone, the force noise does not hide them
+    np.testing.assert_array_equal(st.head_rests, plain.head_rests)
+    np.testing.assert_array_equal(st.tail_rests, plain.tail_rests)
+    assert st.noise == pytest.approx(plain.noise)
+    # one noise level per column: 1e-4 for the positions, 0.05 for the force
+    assert st.noise_columns.shape == (4,)
+    # (one axis has some 150 rest samples: about 13 % spread per axis)
+    assert np.all((st.noise_columns[:3] > 0.65e-4) & (st.noise_columns[:3] < 1.35e-4))
+    assert 0.035 < st.noise_columns[3] < 0.065
+    np.testing.assert_array_equal(st.noise_level, st.noise_columns)
+    # without extra columns nothing changes: one noise level for all
+    assert plain.noise_columns is None and plain.noise_level == plain.noise
+    # read as four positions, the force's ramps and noise spoil the rests and the noise
+    naive = recording_statistics(recset_force, [0, 1, 2])
+    assert not np.array_equal(naive.head_rests, plain.head_rests)
+    assert naive.noise > 10 * plain.noise
+
+
+def test_augment_moves_the_positions_and_leaves_the_extra_signals():
+    rng = np.random.default_rng(4)
+    x = rng.standard_normal((90, 5))
+    cfg = AugmentConfig(warp=0, speed=(1, 1), amplitude=(1, 1), rotation_deg=30, tilt_deg=40)
+    y, _ = augment(x, np.array([40]), cfg, rng, position_columns=3)
+    # the extra columns keep their values; the positions move rigidly
+    np.testing.assert_allclose(y[:, 3:], x[:, 3:], atol=1e-12)
+    dx = np.linalg.norm(x[:, None, :3] - x[None, :, :3], axis=-1)
+    dy = np.linalg.norm(y[:, None, :3] - y[None, :, :3], axis=-1)
+    np.testing.assert_allclose(dy, dx, atol=1e-9)
+    assert not np.allclose(y[:, :3], x[:, :3])
+    # noise per column: none on the positions, some on the force
+    quiet = AugmentConfig(
+        warp=0,
+        speed=(1, 1),
+        amplitude=(1, 1),
+        rotation_deg=0,
+        tilt_deg=0,
+        offset=0,
+        noise=np.array([0, 0, 0, 0.5, 0.5]),
+    )
+    y, _ = augment(x, np.array([40]), quiet, rng, position_columns=3)
+    np.testing.assert_allclose(y[:, :3], x[:, :3], atol=1e-12)
+    assert 0.4 < np.std(y[:, 3:] - x[:, 3:]) < 0.6
+    with pytest.raises(ValueError, match="cfg.noise has 2 values; x has 5 columns"):
+        augment(x, np.array([40]), AugmentConfig(noise=np.array([0.1, 0.1])), rng)
+    with pytest.raises(ValueError, match="position_columns must lie in 0..5"):
+        augment(x, np.array([40]), AugmentConfig(), rng, position_columns=6)
+    with pytest.raises(ValueError, match="noise must be >= 0"):
+        AugmentConfig(noise=np.array([0.1, -1.0])).validate()
+
+
+def test_stitched_tasks_carry_the_extra_signal(recset_force):
+    res = stitch_like(recset_force, [0, 1, 2], n_tasks=6, options="stats,template,smooth,rest,augment",
+                      position_columns=3)  # fmt: skip
+    for x, b, lab in zip(res.X, res.boundaries, res.labels, strict=True):
+        assert x.shape[1] == 4 and lab == ["reach", "wipe", "retract"]
+        edges = np.concatenate([[0], b, [len(x)]])
+        f = [np.median(x[s:e, 3]) for s, e in zip(edges[:-1], edges[1:], strict=True)]
+        # the force of the library's ProMPs: high while wiping, near zero else
+        assert f[1] > 12 and abs(f[0]) < 4 and abs(f[2]) < 4
+
+
+def test_neural_detector_reads_an_extra_signal(recset_force, tmp_path):
+    from probseg.segmenters.neural import NeuralSegmenter, features, n_features
+
+    x = recset_force.recordings[3].data
+    for kind in ("kinematic", "periodic"):
+        f = features(x, DT, kind)
+        assert f.shape == (len(x), n_features(kind, 1))
+        # the position channels are those of the positions alone; then the
+        # force and its rate of change
+        np.testing.assert_array_equal(f[:, : n_features(kind)], features(x[:, :3], DT, kind))
+        np.testing.assert_allclose(f[:, -2], x[:, 3], rtol=1e-6)
+        np.testing.assert_allclose(f[:, -1], np.gradient(x[:, 3], DT), rtol=1e-5, atol=1e-3)
+    with pytest.raises(ValueError, match="Cartesian positions first"):
+        features(x[:, :2], DT)
+    m = NeuralSegmenter(**TINY).fit_recordings(recset_force, [0, 1, 2])
+    assert m.n_dofs_ == 4 and m.net_.inp.in_channels == 15 + 2
+    p = m.predict_proba([x], dt=DT)[0]
+    with pytest.raises(ValueError, match="4"):
+        m.predict([x[:, :3]], dt=DT)
+    path = tmp_path / "force.npz"
+    m.save(path)
+    m2 = NeuralSegmenter.load(path)
+    np.testing.assert_array_equal(m2.predict_proba([x], dt=DT)[0], p)
+    np.testing.assert_array_equal(m2.predict([x], dt=DT)[0], m.predict([x], dt=DT)[0])

@@ -62,13 +62,17 @@ from .._validation import seconds_to_samples
 from ..metrics import f_score
 from .base import Segmenter, checked_boundaries, peaks_to_boundaries, resample
 
-__all__ = ["NeuralSegmenter", "decode_sequences", "features", "periodicity"]
+__all__ = ["NeuralSegmenter", "decode_sequences", "features", "n_features", "periodicity"]
 
 ARCHS = ("tcn", "bigru")
 _WEIGHTS_PREFIX = "weights/"
 
 
+#: channels of every feature set for the three position columns alone
 FEATURE_SETS = {"kinematic": 10, "speed": 13, "motion": 10, "periodic": 15}
+#: the first columns of a trajectory are Cartesian positions; any further
+#: columns are extra signals (a force, a gripper opening), see :func:`features`
+POSITION_COLUMNS = 3
 
 #: ``"periodic"`` features: window and lags of the local autocorrelation (seconds)
 PERIODIC_WINDOW_S = 4.0
@@ -152,7 +156,10 @@ def features(
 
     Parameters
     ----------
-    x : ndarray, shape (T, 3)
+    x : ndarray, shape (T, 3 + E)
+        Cartesian positions, then ``E >= 0`` extra signals (a measured
+        force, a gripper opening). Every extra signal adds two channels, its
+        value and its rate of change, after the position features.
     dt : float
     kind : {"kinematic", "speed", "motion", "periodic"}
         ``"kinematic"``: position minus its mean (3), velocity (3),
@@ -171,10 +178,17 @@ def features(
 
     Returns
     -------
-    ndarray, shape (T, FEATURE_SETS[kind]), float32
+    ndarray, shape (T, n_features(kind, E)), float32
     """
     if kind not in FEATURE_SETS:
         raise ValueError(f"features must be one of {tuple(FEATURE_SETS)}; got {kind!r}")
+    x = np.asarray(x)
+    if x.ndim != 2 or x.shape[1] < POSITION_COLUMNS:
+        raise ValueError(
+            f"x must have shape (T, {POSITION_COLUMNS} + n_extra): Cartesian positions first; "
+            f"got {x.shape}"
+        )
+    x, extra = x[:, :POSITION_COLUMNS], x[:, POSITION_COLUMNS:]
     pos = x - x.mean(axis=0, keepdims=True)
     vel = np.gradient(x, dt, axis=0) if len(x) > 1 else np.zeros_like(x)
     acc = np.gradient(vel, dt, axis=0) if len(x) > 1 else np.zeros_like(x)
@@ -190,7 +204,17 @@ def features(
         per_s = 1.0 / dt if window is None else w / 0.5
         lags = (PERIODIC_LAGS_S[0] * per_s, PERIODIC_LAGS_S[1] * per_s)
         parts.append(periodicity(vel, max(3, int(round(PERIODIC_WINDOW_S * per_s))), lags))
+    if extra.shape[1]:
+        rate = np.gradient(extra, dt, axis=0) if len(x) > 1 else np.zeros_like(extra)
+        parts += [extra, rate]
     return np.concatenate(parts, axis=1).astype(np.float32)
+
+
+def n_features(kind: str, n_extra: int = 0) -> int:
+    """Channels of :func:`features` for ``n_extra`` signals beside the positions."""
+    if kind not in FEATURE_SETS:
+        raise ValueError(f"features must be one of {tuple(FEATURE_SETS)}; got {kind!r}")
+    return FEATURE_SETS[kind] + 2 * int(n_extra)
 
 
 def _smoothed_targets(n: int, bounds: np.ndarray, sigma: float) -> np.ndarray:
@@ -680,9 +704,10 @@ class NeuralSegmenter(Segmenter):
     def _fit(self, X, boundaries, labels, dt) -> None:
         self._validate()
         torch, device = self._torch()
-        if X[0].shape[1] != 3:
+        if X[0].shape[1] < POSITION_COLUMNS:
             raise ValueError(
-                f"NeuralSegmenter reads Cartesian positions (3 columns); X has {X[0].shape[1]}"
+                f"NeuralSegmenter reads Cartesian positions (3 columns, then optional extra "
+                f"signals); X has {X[0].shape[1]}"
             )
         if self.model_dt is not None and dt is None:
             raise ValueError(
@@ -719,7 +744,7 @@ class NeuralSegmenter(Segmenter):
         torch.manual_seed(self.seed)
         net = _build_net(
             self.arch,
-            FEATURE_SETS[self._feature_kind()],
+            n_features(self._feature_kind(), X[0].shape[1] - POSITION_COLUMNS),
             self.width,
             self.depth,
             self.kernel,
@@ -877,9 +902,10 @@ class NeuralSegmenter(Segmenter):
         if not idx:
             raise ValueError("fit_recordings needs at least one training recording")
         d = recordings.recordings[idx[0]].data.shape[1]
-        if d != 3:
+        if d < POSITION_COLUMNS or recordings.space != "cartesian":
             raise ValueError(
-                f"NeuralSegmenter reads Cartesian positions (3 columns); the recordings have {d} "
+                f"NeuralSegmenter reads Cartesian positions (3 columns, then optional extra "
+                f"signals such as a force); the recordings are {recordings.space!r} with {d} "
                 f"({recordings.dof_names}); use a Cartesian folder (or map joints through FK)"
             )
         dt_use = recordings.dt if recordings.dt is not None else dt
@@ -890,6 +916,7 @@ class NeuralSegmenter(Segmenter):
             seed=self.seed,
             options=opts,
             dt=dt_use,
+            position_columns=POSITION_COLUMNS,
         )
         self._from_recordings = True
         try:
@@ -904,12 +931,12 @@ class NeuralSegmenter(Segmenter):
         if "finetune" in opts and self.finetune_epochs > 0:
             torch, device = self._torch()
             rng = np.random.default_rng(np.random.SeedSequence([self.seed, 3]))
-            acfg = AugmentConfig(noise=gen.stats.noise)
+            acfg = AugmentConfig(noise=gen.stats.noise_level)
             n_copies = max(1, int(n_stitched or self.stitched_n) // (2 * len(idx)))
             fx, fb, fl = [], [], []
             for x, b, lab in zip(real_x, real_b, real_l, strict=True):
                 for _ in range(n_copies):
-                    y, nb = augment(x, b, acfg, rng)
+                    y, nb = augment(x, b, acfg, rng, POSITION_COLUMNS)
                     if len(nb) == len(b):
                         fx.append(y)
                         fb.append(nb)
@@ -1266,7 +1293,7 @@ class NeuralSegmenter(Segmenter):
         super()._set_state(js, rest)
         net = _build_net(
             self.arch,
-            FEATURE_SETS[self._feature_kind()],
+            n_features(self._feature_kind(), int(self.n_dofs_) - POSITION_COLUMNS),
             self.width,
             self.depth,
             self.kernel,
