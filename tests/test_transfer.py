@@ -639,8 +639,8 @@ def test_augment_moves_the_positions_and_leaves_the_extra_signals():
 
 
 def test_stitched_tasks_carry_the_extra_signal(recset_force):
-    res = stitch_like(recset_force, [0, 1, 2], n_tasks=6, options="stats,template,smooth,rest,augment",
-                      position_columns=3)  # fmt: skip
+    opts = "stats,template,smooth,rest,augment"
+    res = stitch_like(recset_force, [0, 1, 2], n_tasks=6, options=opts, position_columns=3)
     for x, b, lab in zip(res.X, res.boundaries, res.labels, strict=True):
         assert x.shape[1] == 4 and lab == ["reach", "wipe", "retract"]
         edges = np.concatenate([[0], b, [len(x)]])
