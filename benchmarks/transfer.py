@@ -97,7 +97,7 @@ def _scores(truth, pred, margins, dts):
 
 def run_fold(variant, folder, recset, fold, train_idx, test_idx, margins, params, seed):
     from probseg.cli import resample_recordings
-    from probseg.segmenters.neural import NeuralSegmenter
+    from probseg.segmenters.neural import POSITION_COLUMNS, NeuralSegmenter
     from probseg.transfer import parse_transfer, stitch_like
 
     feats, transfer = VARIANTS[variant]
@@ -116,6 +116,7 @@ def run_fold(variant, folder, recset, fold, train_idx, test_idx, margins, params
             seed=seed + 12345,
             options=opts,
             dt=train.dt if train.dt is not None else margins["eff_dt"],
+            position_columns=POSITION_COLUMNS,
         )
     syn_dt = train.dt if train.dt is not None else margins["eff_dt"]
     syn_pred = model.predict(syn.X, dt=syn_dt)
