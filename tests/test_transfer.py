@@ -405,11 +405,16 @@ def _brute_decode(logp, log_pb, seqs, prior, mins, log_dur=None):
             sc = prior[q] + sum(log_pb[c_] for c_ in cuts)
             sc += sum(logp[c, edges[j] : edges[j + 1]].sum() for j, c in enumerate(seq))
             if log_dur is not None and log_dur[q] is not None:
+                from scipy import stats
+
                 for j in range(n):
-                    mu, sig = log_dur[q][j]
+                    par = log_dur[q][j]
                     d = edges[j + 1] - edges[j]
-                    # log-normal density of the length d, written out
-                    sc += float(np.log(np.exp(-0.5 * ((np.log(d) - mu) / sig) ** 2) / (d * sig)))
+                    # density of the length d: that of log d (scipy) times 1/d
+                    if len(par) == 2:
+                        sc += stats.norm.logpdf(np.log(d), par[0], par[1]) - np.log(d)
+                    else:
+                        sc += stats.t.logpdf(np.log(d), par[2], par[0], par[1]) - np.log(d)
             if sc > best[0] + 1e-12:
                 best = (sc, np.array(cuts, dtype=np.int64), q)
     return best
@@ -456,7 +461,11 @@ def test_decode_sequences_with_duration_prior_against_brute_force():
         log_dur = [
             None
             if (q + trial) % 4 == 3
-            else [(np.log(rng.uniform(1, 5)), rng.uniform(0.2, 1.0)) for _ in seq]
+            else [
+                (np.log(rng.uniform(1, 5)), rng.uniform(0.2, 1.0))
+                + (() if (q + trial) % 2 else (float(rng.integers(1, 6)),))
+                for _ in seq
+            ]
             for q, seq in enumerate(seqs)
         ]
         want = _brute_decode(logp, log_pb, seqs, prior, mins, log_dur)
@@ -673,3 +682,42 @@ def test_neural_detector_reads_an_extra_signal(recset_force, tmp_path):
     m2 = NeuralSegmenter.load(path)
     np.testing.assert_array_equal(m2.predict_proba([x], dt=DT)[0], p)
     np.testing.assert_array_equal(m2.predict([x], dt=DT)[0], m.predict([x], dt=DT)[0])
+
+
+def test_duration_prior_is_the_small_sample_predictive():
+    from scipy import stats
+
+    from probseg.segmenters.neural import _slot_log_normals, log_duration_density
+
+    index = {"a": 0, "b": 1}
+    labels = [["a", "b"], ["a", "b"], ["a", "b"], ["b", "a"]]
+    bounds = [np.array([100]), np.array([110]), np.array([90]), np.array([40])]
+    lengths = [300, 320, 280, 100]
+    got = _slot_log_normals(("a", "b"), labels, bounds, lengths, 1.0, index)
+    la = np.log([100, 110, 90])
+    # Student t with n - 1 = 2 dof, scale s * sqrt(1 + 1/n), s floored at 0.1
+    assert got[0][0] == pytest.approx(la.mean()) and got[0][2] == 2.0
+    assert got[0][1] == pytest.approx(max(la.std(ddof=1), 0.1) * np.sqrt(4 / 3))
+    lb = np.log([200, 210, 190])
+    assert got[1][1] == pytest.approx(max(lb.std(ddof=1), 0.1) * np.sqrt(4 / 3))
+    # a sequence seen once: normal with the fixed spread
+    once = _slot_log_normals(("b", "a"), labels, bounds, lengths, 1.0, index)
+    assert once == [[pytest.approx(np.log(40)), 0.3], [pytest.approx(np.log(60)), 0.3]]
+    assert _slot_log_normals(("a",), labels, bounds, lengths, 1.0, index) is None
+    # the densities are those of scipy, over d (Jacobian 1/d), and integrate to 1
+    d = np.linspace(1, 2000, 400001)
+    for par in ([np.log(100), 0.2], [np.log(100), 0.2, 2.0]):
+        dens = log_duration_density(np.log(d), par)
+        ref = (
+            stats.norm.logpdf(np.log(d), par[0], par[1])
+            if len(par) == 2
+            else stats.t.logpdf(np.log(d), par[2], par[0], par[1])
+        ) - np.log(d)
+        np.testing.assert_allclose(dens, ref, rtol=1e-10, atol=1e-10)
+        assert np.trapezoid(np.exp(dens), d) == pytest.approx(1.0, abs=0.02)
+    # heavier tails: a length 50 % above the mean costs far less under the t
+    far = np.log(150.0)
+    assert (
+        log_duration_density(far, [np.log(100), 0.1, 2.0])
+        > log_duration_density(far, [np.log(100), 0.1]) + 4
+    )

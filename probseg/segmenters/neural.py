@@ -57,6 +57,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+from scipy.special import gammaln
 
 from .._validation import seconds_to_samples
 from ..metrics import f_score
@@ -341,9 +342,11 @@ def decode_sequences(logp, log_pb, sequences, log_prior=None, min_len=None, log_
         Shortest segment per label (default 1).
     log_dur : list, optional
         Duration prior: for every sequence ``None`` or one ``(mu, sigma)``
-        per segment, a log-normal over that segment's length in steps whose
-        log density is added to the score. A sequence with a prior is solved
-        by the exact O(L T^2) programme over segment starts and ends.
+        or ``(mu, sigma, dof)`` per segment, the distribution of the log of
+        that segment's length in steps (normal, or Student t with ``dof``
+        degrees of freedom), whose log density over the length is added to
+        the score. A sequence with a prior is solved by the exact O(L T^2)
+        programme over segment starts and ends.
 
     Returns
     -------
@@ -377,7 +380,7 @@ def decode_sequences(logp, log_pb, sequences, log_prior=None, min_len=None, log_
                 if lag is None:
                     lag = np.subtract.outer(pos, pos)
                     log_lag = np.log(np.maximum(lag, 1))
-                a, arg = _duration_step(g, cum[c], int(mins[c]), *durs[j], lag, log_lag)
+                a, arg = _duration_step(g, cum[c], int(mins[c]), durs[j], lag, log_lag)
                 back.append(arg)
                 continue
             m = np.maximum.accumulate(g)
@@ -396,15 +399,31 @@ def decode_sequences(logp, log_pb, sequences, log_prior=None, min_len=None, log_
     return best[1], best[2]
 
 
-def _duration_step(g, cum_c, w, mu, sigma, d, ld):
+def log_duration_density(ld: np.ndarray, params) -> np.ndarray:
+    """Log density over the length ``d`` of a segment, given ``ld = log d``.
+
+    ``params`` is ``(mu, sigma)``: ``log d`` normal; or ``(mu, sigma,
+    dof)``: ``log d`` Student t with ``dof`` degrees of freedom, location
+    ``mu`` and scale ``sigma``. Both include the Jacobian ``-log d``.
+    """
+    mu, sigma = float(params[0]), float(params[1])
+    z = (ld - mu) / sigma
+    if len(params) < 3 or params[2] is None or not np.isfinite(params[2]):
+        return -0.5 * z**2 - ld - np.log(sigma) - 0.5 * np.log(2 * np.pi)
+    nu = float(params[2])
+    c = gammaln(0.5 * (nu + 1)) - gammaln(0.5 * nu) - 0.5 * np.log(nu * np.pi)
+    return c - 0.5 * (nu + 1) * np.log1p(z**2 / nu) - ld - np.log(sigma)
+
+
+def _duration_step(g, cum_c, w, params, d, ld):
     """One segment of the duration-prior programme: best start for every end.
 
     ``d[e, s] = e - s`` and ``ld`` its log (floored at 0), shared by all
-    segments of a decoding.
+    segments of a decoding; ``params`` as for :func:`log_duration_density`.
     """
     n = len(g)
     ok = d >= w
-    dens = -0.5 * ((ld - mu) / sigma) ** 2 - ld - np.log(sigma)
+    dens = log_duration_density(ld, params)
     m = np.where(ok, g[None, :] + dens, -np.inf)
     arg = np.argmax(m, axis=1)
     best = m[np.arange(n), arg]
@@ -417,11 +436,16 @@ SINGLE_DURATION_SIGMA = 0.3
 
 
 def _slot_log_normals(seq, labels, boundaries, lengths, ratio, index):
-    """``(mu, sigma)`` of the log length (model steps) of every segment of ``seq``.
+    """Distribution of the log length (model steps) of every segment of ``seq``.
 
-    Pooled over the labelled trajectories whose label sequence is ``seq``;
-    sigma is floored at 0.1, and is :data:`SINGLE_DURATION_SIGMA` for a
-    sequence seen once.
+    From the ``n`` labelled trajectories whose label sequence is ``seq``.
+    For ``n >= 2``: ``(mu, sigma, dof)``, the posterior predictive of a
+    normal log length with unknown mean and variance (flat prior on the
+    mean and log sd): Student t with ``n - 1`` degrees of freedom, location
+    the mean and scale ``s * sqrt(1 + 1/n)``, ``s`` the sample sd floored at
+    0.1. Two or three recordings that happen to agree closely thus do not
+    rule out a length a third of theirs longer, as a normal with their sd
+    would. For ``n = 1``: ``(log d, SINGLE_DURATION_SIGMA)``, normal.
     """
     rows = []
     for lab, b, n in zip(labels, boundaries, lengths, strict=True):
@@ -432,8 +456,11 @@ def _slot_log_normals(seq, labels, boundaries, lengths, ratio, index):
     if not rows:
         return None
     r = np.asarray(rows)
-    sig = r.std(axis=0, ddof=1) if len(r) > 1 else np.full(r.shape[1], SINGLE_DURATION_SIGMA)
-    return [[float(m), float(max(v, 0.1))] for m, v in zip(r.mean(axis=0), sig, strict=True)]
+    n = len(r)
+    if n == 1:
+        return [[float(m), SINGLE_DURATION_SIGMA] for m in r[0]]
+    sd = np.maximum(r.std(axis=0, ddof=1), 0.1) * np.sqrt(1.0 + 1.0 / n)
+    return [[float(m), float(v), float(n - 1)] for m, v in zip(r.mean(axis=0), sd, strict=True)]
 
 
 class NeuralSegmenter(Segmenter):
