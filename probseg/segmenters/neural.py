@@ -7,7 +7,10 @@ it does not give the architecture. probseg's detector:
 * **Input**: Cartesian trajectories of any length, resampled to the model's
   rate ``model_dt``. Features computed inside: position relative to the
   trajectory's mean, velocity, acceleration and speed, standardised with
-  statistics learned at fit time (saved with the model).
+  statistics learned at fit time (saved with the model). Columns after x y z
+  are extra signals (a measured force, a gripper opening): each adds its
+  value and its rate of change (:func:`features`), and a model fitted with
+  ``E`` of them predicts on trajectories with the same ``3 + E`` columns.
 * **Network** (``arch``): ``"tcn"``, a stack of non-causal dilated residual 1-D
   convolutions (dilations 1, 2, 4, ...; receptive field printed by
   :meth:`NeuralSegmenter.receptive_field`), or ``"bigru"``, a bidirectional
@@ -909,7 +912,9 @@ class NeuralSegmenter(Segmenter):
         ----------
         recordings : RecordingSet
             At one rate (``probseg.cli.resample_recordings``); Cartesian
-            positions, three columns.
+            positions in the first three columns, then any extra signals
+            (stitched and augmented with the positions; see
+            :func:`probseg.transfer.stitch_like`, ``position_columns``).
         indices : sequence of int, optional
             Training recordings (default all).
         dt : float, optional
