@@ -9,8 +9,9 @@ the augmentations that cover what the library cannot:
 
 ``stats``
     Label sequences drawn from the training recordings' own sequences and
-    durations from a log-normal fitted to each label's segment durations
-    (instead of Algorithm 1's random walk and uniform durations).
+    durations from a log-normal fitted to each label's segment durations,
+    capped at ``STATS_MAX_FACTOR`` times the longest (instead of Algorithm
+    1's random walk and uniform durations).
 ``template``
     (with ``stats``) the label sequence *and* the segment durations of one
     training recording, drawn at random, stretched by a random tempo and
@@ -595,9 +596,12 @@ def stitch_like(
                 q = seqs[int(plan_rng.integers(len(seqs)))]
                 durs = []
                 for lab in q:
-                    mu, sig = _log_normal(moving["durations"][lab])
+                    seen = moving["durations"][lab]
+                    mu, sig = _log_normal(seen)
                     lo = max(lib.n_basis_of(lab), 2)
-                    durs.append(max(lo, int(round(np.exp(mu + sig * plan_rng.standard_normal())))))
+                    hi = max(lo, int(STATS_MAX_FACTOR * float(np.max(seen))))
+                    d_ = int(round(np.exp(mu + sig * plan_rng.standard_normal())))
+                    durs.append(min(hi, max(lo, d_)))
             if "smooth" in opts:
                 x, b = _sample_task_smooth(model, lib, [lib.index(s) for s in q], durs, plan_rng)
             else:
@@ -655,6 +659,12 @@ def _moving_durations(recordings, indices, rest: bool, columns: int | None = Non
             durs.setdefault(lab, []).append(v)
     return {"per_recording": per, "durations": {k: np.asarray(v) for k, v in durs.items()}}
 
+
+#: ``stats``: a drawn segment is at most this many times the longest segment of
+#: its label in the recordings (a label that is long in one place and a few
+#: samples long in another has a wide log-normal, whose tail would otherwise
+#: give tasks of tens of thousands of samples)
+STATS_MAX_FACTOR = 2.0
 
 #: ``template``: spread of the log tempo of a whole task and of the log
 #: duration of each of its segments (the per-segment spread is capped by the

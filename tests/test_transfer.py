@@ -721,3 +721,52 @@ def test_duration_prior_is_the_small_sample_predictive():
         log_duration_density(far, [np.log(100), 0.1, 2.0])
         > log_duration_density(far, [np.log(100), 0.1]) + 4
     )
+
+
+def test_duration_prior_decoding_in_blocks_is_the_same(monkeypatch):
+    import probseg.segmenters.neural as nm
+
+    rng = np.random.default_rng(6)
+    t = 400
+    logits = rng.standard_normal((3, t))
+    logp = logits - np.log(np.exp(logits).sum(axis=0, keepdims=True))
+    log_pb = np.log(rng.uniform(0.01, 1.0, t))
+    seqs = [[0, 1, 2], [0, 1, 2, 0]]
+    log_dur = [
+        [(np.log(130), 0.2, 3.0), (np.log(100), 0.3), (np.log(150), 0.1, 1.0)],
+        [(np.log(90), 0.3)] * 4,
+    ]
+    whole = nm.decode_sequences(logp, log_pb, seqs, None, [5, 5, 5], log_dur)
+    # a block of 7 elements: under one row of ends at a time
+    monkeypatch.setattr(nm, "DECODE_BLOCK_ELEMENTS", 7)
+    small = nm.decode_sequences(logp, log_pb, seqs, None, [5, 5, 5], log_dur)
+    monkeypatch.setattr(nm, "DECODE_BLOCK_ELEMENTS", 3 * (t + 1) + 5)
+    mid = nm.decode_sequences(logp, log_pb, seqs, None, [5, 5, 5], log_dur)
+    for other in (small, mid):
+        assert other[1] == whole[1]
+        np.testing.assert_array_equal(other[0], whole[0])
+    assert len(whole[0]) in (2, 3)
+
+
+def test_stats_durations_are_capped_at_the_longest_seen(recset, monkeypatch):
+    import probseg.transfer as tr
+
+    seen = tr.recording_statistics(recset, [0, 1, 2]).durations
+    monkeypatch.setattr(tr, "STATS_MAX_FACTOR", 1.0)
+    res = tr.stitch_like(recset, [0, 1, 2], n_tasks=40, options="stats", seed=3)
+    got = {lab: [] for lab in seen}
+    for x, b, labs in zip(res.X, res.boundaries, res.labels, strict=True):
+        for lab, d in zip(labs, np.diff(np.concatenate([[0], b, [len(x)]])), strict=True):
+            got[lab].append(d)
+    for lab, d in got.items():
+        assert max(d) <= seen[lab].max()
+    # the cap binds: a log-normal fitted to three durations draws above their
+    # maximum now and then
+    monkeypatch.setattr(tr, "STATS_MAX_FACTOR", 1e9)
+    free = tr.stitch_like(recset, [0, 1, 2], n_tasks=40, options="stats", seed=3)
+    longest = max(
+        d
+        for x, b in zip(free.X, free.boundaries, strict=True)
+        for d in np.diff(np.concatenate([[0], b, [len(x)]]))
+    )
+    assert longest > max(v.max() for v in seen.values())

@@ -367,7 +367,6 @@ def decode_sequences(logp, log_pb, sequences, log_prior=None, min_len=None, log_
     pos = np.arange(t + 1)
     bonus = np.concatenate([log_pb, [-np.inf]])  # a boundary at T is not interior
     best = (-np.inf, np.zeros(0, dtype=np.int64), -1)
-    lag = log_lag = None  # the (T+1, T+1) lag matrix of the duration prior, made once
     for q, seq in enumerate(sequences):
         if int(mins[list(seq)].sum()) > t:
             continue
@@ -380,10 +379,7 @@ def decode_sequences(logp, log_pb, sequences, log_prior=None, min_len=None, log_
             if j == 0:
                 g[1:] = -np.inf  # the first segment starts at 0
             if durs is not None:
-                if lag is None:
-                    lag = np.subtract.outer(pos, pos)
-                    log_lag = np.log(np.maximum(lag, 1))
-                a, arg = _duration_step(g, cum[c], int(mins[c]), durs[j], lag, log_lag)
+                a, arg = _duration_step(g, cum[c], int(mins[c]), durs[j])
                 back.append(arg)
                 continue
             m = np.maximum.accumulate(g)
@@ -418,20 +414,39 @@ def log_duration_density(ld: np.ndarray, params) -> np.ndarray:
     return c - 0.5 * (nu + 1) * np.log1p(z**2 / nu) - ld - np.log(sigma)
 
 
-def _duration_step(g, cum_c, w, params, d, ld):
+#: elements of the (ends x starts) block the duration-prior programme holds at
+#: once (float64): memory stays bounded whatever the trajectory's length
+DECODE_BLOCK_ELEMENTS = 1 << 22
+
+
+def _duration_step(g, cum_c, w, params):
     """One segment of the duration-prior programme: best start for every end.
 
-    ``d[e, s] = e - s`` and ``ld`` its log (floored at 0), shared by all
-    segments of a decoding; ``params`` as for :func:`log_duration_density`.
+    ``new[e] = cum_c[e] + max_s (g[s] + dens(e - s))`` over ``e - s >= w``,
+    with ``dens`` of :func:`log_duration_density` (``params``). The score of
+    a start depends on ``e - s`` only, so a row of ends is a window of one
+    reversed table of the density over lags (a strided view, no index
+    arrays); rows are taken in blocks of :data:`DECODE_BLOCK_ELEMENTS`.
     """
     n = len(g)
-    ok = d >= w
-    dens = log_duration_density(ld, params)
-    m = np.where(ok, g[None, :] + dens, -np.inf)
-    arg = np.argmax(m, axis=1)
-    best = m[np.arange(n), arg]
-    new = np.where(np.isfinite(best), cum_c + best, -np.inf)
-    return new, np.where(np.isfinite(best), arg, 0).astype(np.int64)
+    lags = np.arange(-(n - 1), n)
+    table = np.full(2 * n - 1, -np.inf)
+    ok = lags >= max(1, w)
+    table[ok] = log_duration_density(np.log(lags[ok].astype(np.float64)), params)
+    # row e, start s -> table[e - s + n - 1] = rev[n - 1 - e + s]
+    windows = np.lib.stride_tricks.sliding_window_view(table[::-1], n)
+    new = np.full(n, -np.inf)
+    arg = np.zeros(n, dtype=np.int64)
+    rows = max(1, DECODE_BLOCK_ELEMENTS // max(n, 1))
+    for e0 in range(0, n, rows):
+        e1 = min(n, e0 + rows)
+        m = windows[n - e1 : n - e0][::-1] + g[None, :]
+        a = np.argmax(m, axis=1)
+        best = m[np.arange(e1 - e0), a]
+        fin = np.isfinite(best)
+        new[e0:e1] = np.where(fin, cum_c[e0:e1] + best, -np.inf)
+        arg[e0:e1] = np.where(fin, a, 0)
+    return new, arg
 
 
 #: spread of the log duration of a phase seen once (duration prior of ``decode``)
