@@ -125,16 +125,20 @@ class ViaPoint:
     ----------
     z : float
         Phase of the observation, usually in ``[0, 1]``.
-    value : ndarray, shape (D,)
-        Desired position (or velocity) of every DoF.
-    cov : float or ndarray of shape (D,) or (D, D)
-        Observation covariance ``Sigma_y*`` (a scalar is isotropic); smaller
-        means the conditioned ProMP passes closer to ``value``.
+    value : ndarray, shape (D,) or (len(dofs),)
+        Desired position (or velocity) of every observed DoF.
+    cov : float or ndarray of shape (n,) or (n, n)
+        Observation covariance ``Sigma_y*`` over the ``n`` observed DoFs (a
+        scalar is isotropic); smaller means the conditioned ProMP passes
+        closer to ``value``.
     kind : {"position", "velocity"}
         What ``value`` constrains. Velocities are in units per second when
         ``duration`` is given, otherwise per unit phase.
     duration : float, optional
         Duration of the movement in seconds, for velocity via-points.
+    dofs : sequence of int, optional
+        The DoFs observed (distinct indices); default all. The others are
+        left free, and move only through their correlation with these.
     """
 
     z: float
@@ -142,6 +146,7 @@ class ViaPoint:
     cov: float | np.ndarray = 1e-8
     kind: str = "position"
     duration: float | None = None
+    dofs: tuple[int, ...] | None = None
 
 
 class ProMP:
@@ -396,7 +401,22 @@ class ProMP:
 
     # ----------------------------------------------------------- conditioning
     def _observation(self, via: ViaPoint) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        d = self.n_dofs
+        if via.dofs is None:
+            dofs = np.arange(self.n_dofs)
+        else:
+            dofs = np.asarray(via.dofs).reshape(-1)
+            if (
+                len(dofs) == 0
+                or dofs.dtype.kind not in "iu"
+                or len(np.unique(dofs)) != len(dofs)
+                or dofs.min() < 0
+                or dofs.max() >= self.n_dofs
+            ):
+                raise ValueError(
+                    f"via-point dofs must be distinct DoF indices in 0..{self.n_dofs - 1}; "
+                    f"got {via.dofs!r}"
+                )
+        d = len(dofs)
         value = np.asarray(via.value, dtype=np.float64).reshape(-1)
         if value.shape != (d,):
             raise ValueError(f"via-point value must have shape ({d},); got {value.shape}")
@@ -424,7 +444,7 @@ class ProMP:
             row = dphi[0] / (via.duration if via.duration is not None else 1.0)
         else:
             raise ValueError(f"via-point kind must be 'position' or 'velocity'; got {via.kind!r}")
-        h = np.kron(np.eye(d), row[None, :])  # (D, D*K) = Psi_t^T
+        h = np.kron(np.eye(self.n_dofs), row[None, :])[dofs]  # (n, D*K) = Psi_t^T
         return h, value, cov
 
     def _stack(self, via_points) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -438,9 +458,11 @@ class ProMP:
         y = np.concatenate([o[1] for o in obs])
         m = len(y)
         r = np.zeros((m, m))
-        d = self.n_dofs
-        for i, o in enumerate(obs):
-            r[i * d : (i + 1) * d, i * d : (i + 1) * d] = o[2]
+        at = 0
+        for o in obs:
+            n = len(o[1])
+            r[at : at + n, at : at + n] = o[2]
+            at += n
         return h, y, r
 
     def condition(self, via_points) -> ProMP:

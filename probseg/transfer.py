@@ -603,7 +603,9 @@ def stitch_like(
                     d_ = int(round(np.exp(mu + sig * plan_rng.standard_normal())))
                     durs.append(min(hi, max(lo, d_)))
             if "smooth" in opts:
-                x, b = _sample_task_smooth(model, lib, [lib.index(s) for s in q], durs, plan_rng)
+                x, b = _sample_task_smooth(
+                    model, lib, [lib.index(s) for s in q], durs, plan_rng, position_columns
+                )
             else:
                 # a hold (negative, ``template``) needs ``smooth``; here it is the
                 # shortest sample of its ProMP
@@ -734,14 +736,17 @@ def _junction_points(model, seq: list[int], rng):
     return starts, ends
 
 
-def _sample_task_smooth(model, lib, seq: list[int], durs: list[int], rng):
+def _sample_task_smooth(model, lib, seq: list[int], durs: list[int], rng, columns=None):
     """One task whose pieces join with continuous position *and* velocity.
 
     Piece ``i`` is its ProMP conditioned on its junction positions (as in
     Algorithm 1) and on a start velocity equal to the end velocity of piece
     ``i - 1`` (per sample); the first piece starts and the last ends at zero
     velocity. A negative duration is a hold
-    of that many samples at the previous piece's end.
+    of that many samples at the previous piece's end. With ``columns`` the
+    velocities are those of the first ``columns`` DoFs (the positions) only:
+    an extra signal such as a contact force is continuous at a junction but
+    its rate may jump there, as it does when a tool touches a surface.
     """
     from .promp import ViaPoint, safe_cholesky
 
@@ -767,10 +772,12 @@ def _sample_task_smooth(model, lib, seq: list[int], durs: list[int], rng):
         m = n if not pieces else n + 1
         # per-sample velocity: d/dz divided by the samples per unit phase; a
         # task starts from rest and comes to rest at its end
+        dofs = None if columns is None else tuple(range(int(columns)))
         v0 = np.zeros(starts.shape[1]) if vel is None else vel
-        vias.append(ViaPoint(0.0, v0, 1e-10, "velocity", duration=float(m - 1)))
+        v0 = v0 if dofs is None else v0[list(dofs)]
+        vias.append(ViaPoint(0.0, v0, 1e-10, "velocity", float(m - 1), dofs))
         if i == len(seq) - 1:
-            vias.append(ViaPoint(1.0, np.zeros_like(v0), 1e-10, "velocity", duration=float(m - 1)))
+            vias.append(ViaPoint(1.0, np.zeros_like(v0), 1e-10, "velocity", float(m - 1), dofs))
         c = promp.condition(vias)
         chol = safe_cholesky(c.sigma_w_, "conditioned sigma_w", 1e-10)
         w = c.mu_w_ + chol @ rng.standard_normal(c.mu_w_.size)

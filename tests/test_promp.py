@@ -222,3 +222,43 @@ def test_other_bad_input(promp):
         ProMP(3, n_basis=1)
     with pytest.raises(ValueError, match="3 DoFs"):
         promp.log_likelihood(np.zeros((20, 2)))
+
+
+def test_condition_on_some_dofs_only(promp):
+    # observe DoFs 0 and 2 of a velocity and DoF 1 of a position
+    vias = [
+        ViaPoint(0.4, np.array([0.8, -0.5]), np.array([1e-3, 2e-3]), "velocity", 1.5, (0, 2)),
+        ViaPoint(0.9, np.array([0.2]), 1e-4, dofs=[1]),
+    ]
+    c = promp.condition(vias)
+    rows, r = [], []
+    for v in vias:
+        phi, dphi = rbf_basis(np.array([v.z]), 10, derivative=True)
+        row = phi[0] if v.kind == "position" else dphi[0] / v.duration
+        for k, d in enumerate(v.dofs):
+            e = np.zeros(30)
+            e[d * 10 : (d + 1) * 10] = row
+            rows.append(e)
+            r.append(np.broadcast_to(np.asarray(v.cov, dtype=float), (len(v.dofs),))[k])
+    h, y = np.array(rows), np.concatenate([v.value for v in vias])
+    s = promp.sigma_w_
+    syy = h @ s @ h.T + np.diag(r)
+    mu_ref = promp.mu_w_ + s @ h.T @ np.linalg.solve(syy, y - h @ promp.mu_w_)
+    sig_ref = s - s @ h.T @ np.linalg.solve(syy, h @ s)
+    np.testing.assert_allclose(c.mu_w_, mu_ref, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(c.sigma_w_, sig_ref, rtol=1e-6, atol=1e-12)
+    # the same as observing every DoF with a vast variance on the free ones
+    big = promp.condition(
+        [
+            ViaPoint(
+                0.4, np.array([0.8, 0.0, -0.5]), np.array([1e-3, 1e12, 2e-3]), "velocity", 1.5
+            ),
+            ViaPoint(0.9, np.array([0.0, 0.2, 0.0]), np.array([1e12, 1e-4, 1e12])),
+        ]
+    )
+    np.testing.assert_allclose(c.mu_w_, big.mu_w_, rtol=1e-5, atol=1e-7)
+    for bad in ([3], [0, 0], [], [0.5]):
+        with pytest.raises(ValueError, match="via-point dofs must be distinct"):
+            promp.condition(ViaPoint(0.5, np.zeros(max(len(bad), 1)), dofs=bad))
+    with pytest.raises(ValueError, match="value must have shape \\(2,\\)"):
+        promp.condition(ViaPoint(0.5, np.zeros(3), dofs=[0, 1]))

@@ -770,3 +770,31 @@ def test_stats_durations_are_capped_at_the_longest_seen(recset, monkeypatch):
         for d in np.diff(np.concatenate([[0], b, [len(x)]]))
     )
     assert longest > max(v.max() for v in seen.values())
+
+
+def test_smooth_ties_the_velocity_of_the_positions_only(recset_force, monkeypatch):
+    import probseg.promp as pm
+
+    seen = []
+    real = pm.ProMP.condition
+
+    def spy(self, vias):
+        seen.extend(v.dofs for v in vias if v.kind == "velocity")
+        return real(self, vias)
+
+    monkeypatch.setattr(pm.ProMP, "condition", spy)
+    kw = dict(n_tasks=4, seed=2, n_basis=12, options="stats,smooth")
+    free = stitch_like(recset_force, [0, 1, 2], position_columns=3, **kw)
+    # every velocity via-point observes x y z and leaves the force free
+    assert seen and all(d == (0, 1, 2) for d in seen)
+    seen.clear()
+    stitch_like(recset_force, [0, 1, 2], **kw)
+    assert seen and all(d is None for d in seen)
+    # the positions still join smoothly, and the force is continuous in value
+    sub = type(free)([x[:, :3] for x in free.X], free.boundaries, free.labels, None, None)
+    assert _velocity_jumps(sub).max() < 2
+    for x, b in zip(free.X, free.boundaries, strict=True):
+        step = np.abs(np.diff(x[:, 3]))
+        inner = np.delete(step, b - 1)
+        # no jump: a junction moves the force no more than the steepest ramp does
+        assert np.all(step[b - 1] <= 1.5 * inner.max())
