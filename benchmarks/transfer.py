@@ -20,9 +20,19 @@ with a rate; 2 % and 4 % of the median segment length, in samples, without.
 For data without a rate every detector runs at the effective rate that makes
 the headline margin 0.1 s (as ``benchmarks.compare`` does).
 
+``--select A,B,...`` adds a row ``select(A|B|...)`` that picks one of the
+variants per fold without looking at the held-out group: every candidate is
+also trained and scored by leave-one-group-out inside the fold's training
+groups, and the fold takes the candidate with the best inner F (pooled over
+the inner folds, averaged over the reported margins; a tie goes to the
+first named). Its real F is then that of the chosen candidate's ordinary
+run on the fold. A fold whose training side has one group cannot be split
+and takes the first candidate.
+
 Each finished (variant, folder, fold) is appended to ``OUT/transfer_runs.jsonl``
-at once, and a rerun with the same settings skips what is there, so an
-interrupted run resumes. One torch / BLAS thread.
+at once (inner runs of ``--select`` too, marked ``"role": "inner"``), and a
+rerun with the same settings skips what is there, so an interrupted run
+resumes. One torch / BLAS thread.
 """
 
 from __future__ import annotations
@@ -95,7 +105,9 @@ def _scores(truth, pred, margins, dts):
     return out
 
 
-def run_fold(variant, folder, recset, fold, train_idx, test_idx, margins, params, seed):
+def run_fold(
+    variant, folder, recset, fold, train_idx, test_idx, margins, params, seed, synthetic=True
+):
     from probseg.cli import resample_recordings
     from probseg.segmenters.neural import POSITION_COLUMNS, NeuralSegmenter
     from probseg.transfer import parse_transfer, stitch_like
@@ -112,7 +124,7 @@ def run_fold(variant, folder, recset, fold, train_idx, test_idx, margins, params
         opts = [o for o in parse_transfer(transfer) if o in STITCH_OPTIONS]
         syn = stitch_like(
             train,
-            n_tasks=100,
+            n_tasks=100 if synthetic else 1,
             seed=seed + 12345,
             options=opts,
             dt=train.dt if train.dt is not None else margins["eff_dt"],
@@ -159,8 +171,40 @@ def _pool(rows, key):
     return 2 * p * r / (p + r) if p + r else 0.0
 
 
-def table(runs, folders, variants) -> list[str]:
+def inner_folds(recset, train_idx) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Leave-one-group-out folds inside ``train_idx``, as indices into ``recset``."""
+    train_idx = np.asarray(train_idx, dtype=np.int64)
+    sub = recset.subset(train_idx)
+    try:
+        folds = sub.folds()
+    except ValueError:  # one group: it cannot be split
+        return []
+    return [(train_idx[a], train_idx[b]) for a, b in folds]
+
+
+def select(runs, folder, fold, candidates) -> tuple[str, dict]:
+    """The candidate with the best inner F on ``fold``'s training groups, and the scores."""
+    inner = [
+        r for r in runs if r.get("role") == "inner" and r["folder"] == folder and r["outer"] == fold
+    ]
+    scores = {}
+    for v in candidates:
+        vr = [r for r in inner if r["variant"] == v]
+        if vr:
+            keys = list(vr[0]["real"].keys())
+            scores[v] = float(
+                np.mean([_pool([{"x": r["real"][k]} for r in vr], "x") for k in keys])
+            )
+    if not scores:
+        return candidates[0], scores
+    best = max(scores.values())
+    return next(v for v in candidates if scores.get(v) == best), scores
+
+
+def table(runs, folders, variants, candidates=()) -> list[str]:
     lines = []
+    all_runs = runs
+    runs = [r for r in runs if r.get("role") != "inner"]
     for folder in folders:
         fr = [r for r in runs if r["folder"] == folder]
         if not fr:
@@ -187,7 +231,32 @@ def table(runs, folders, variants) -> list[str]:
             row += [f"{x:.3f}" for x in syn] + [f"{x:.3f}" for x in real]
             row += [f"{syn[0] - real[0]:+.3f}", f"{np.mean([r['fit_s'] for r in vr]):.0f}"]
             lines.append("| " + " | ".join(row) + " |")
+        if candidates:
+            lines += _select_rows(all_runs, fr, folder, keys, candidates)
     return lines
+
+
+def _select_rows(all_runs, fr, folder, keys, candidates) -> list[str]:
+    chosen, notes = [], []
+    for k in sorted({r["fold"] for r in fr}):
+        v, scores = select(all_runs, folder, k, candidates)
+        row = next((r for r in fr if r["variant"] == v and r["fold"] == k), None)
+        if row is None:
+            continue
+        chosen.append(row)
+        sc = (
+            ", ".join(f"{c} {scores[c]:.3f}" for c in candidates if c in scores) or "no inner folds"
+        )
+        notes.append(f"fold {k}: {v} (inner F: {sc})")
+    if not chosen:
+        return []
+    syn = [_pool([{"x": r["syn_test"][k]} for r in chosen], "x") for k in keys]
+    real = [_pool([{"x": r["real"][k]} for r in chosen], "x") for k in keys]
+    row = [f"select({'|'.join(candidates)})", "per fold", "chosen on the training groups"]
+    row.append(f"{np.mean([r['syn_val_f'] for r in chosen]):.3f}")
+    row += [f"{x:.3f}" for x in syn] + [f"{x:.3f}" for x in real]
+    row += [f"{syn[0] - real[0]:+.3f}", f"{np.mean([r['fit_s'] for r in chosen]):.0f}"]
+    return ["| " + " | ".join(row) + " |", "", *[f"- {n}" for n in notes]]
 
 
 def main(argv=None) -> int:
@@ -206,6 +275,12 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--out", default="results/transfer")
     ap.add_argument("--fresh", action="store_true", help="ignore earlier runs in OUT")
+    ap.add_argument(
+        "--select",
+        default="",
+        metavar="A,B",
+        help="variants to choose from per fold by inner cross-validation on the training groups",
+    )
     args = ap.parse_args(argv)
     import torch
     from tqdm import tqdm
@@ -214,6 +289,8 @@ def main(argv=None) -> int:
 
     torch.set_num_threads(1)
     variants = [v.strip() for v in args.variants.split(",") if v.strip()]
+    candidates = [v.strip() for v in args.select.split(",") if v.strip()]
+    variants += [v for v in candidates if v not in variants]
     for v in variants:
         if v not in VARIANTS:
             print(
@@ -254,7 +331,7 @@ def main(argv=None) -> int:
                 continue  # a line cut by an interruption
             if r.get("setting") == setting:
                 runs.append(r)
-    done = {(r["variant"], r["folder"], r["fold"]) for r in runs}
+    done = {(r["variant"], r["folder"], r["fold"], r.get("inner")) for r in runs}
     folders = []
     jobs = []
     for path in args.real:
@@ -267,11 +344,18 @@ def main(argv=None) -> int:
         margins = _margins(recset)
         for v in variants:
             for k, (tr, te) in enumerate(recset.folds()):
-                if (v, name, k) not in done:
-                    jobs.append((v, name, recset, k, tr, te, margins))
+                if (v, name, k, None) not in done:
+                    jobs.append((v, name, recset, k, tr, te, margins, None))
+                if v not in candidates:
+                    continue
+                for j, (itr, ite) in enumerate(inner_folds(recset, tr)):
+                    if (v, name, k, j) not in done:
+                        jobs.append((v, name, recset, k, itr, ite, margins, j))
     t0 = time.perf_counter()
-    for v, name, recset, k, tr, te, margins in tqdm(jobs, desc="variant x fold", unit="fold"):
-        r = run_fold(v, name, recset, k, tr, te, margins, params, args.seed)
+    for v, name, recset, k, tr, te, margins, j in tqdm(jobs, desc="variant x fold", unit="fold"):
+        r = run_fold(v, name, recset, k, tr, te, margins, params, args.seed, synthetic=j is None)
+        if j is not None:
+            r.update(role="inner", outer=k, inner=j)
         r["setting"] = setting
         runs.append(r)
         with open(log, "a") as fh:
@@ -287,7 +371,7 @@ def main(argv=None) -> int:
         f"({len(runs) - len(jobs)} taken from {log})",
         "- F pooled (micro) over the held-out groups of all folds; syn val F: mean over folds",
     ]
-    lines += table(runs, folders, variants)
+    lines += table(runs, folders, variants, candidates)
     text = "\n".join(lines) + "\n"
     (out / "transfer.md").write_text(text)
     print(text)

@@ -798,3 +798,59 @@ def test_smooth_ties_the_velocity_of_the_positions_only(recset_force, monkeypatc
         inner = np.delete(step, b - 1)
         # no jump: a junction moves the force no more than the steepest ramp does
         assert np.all(step[b - 1] <= 1.5 * inner.max())
+
+
+def test_transfer_benchmark_selects_on_the_training_groups(tmp_path, recset):
+    import json
+
+    from benchmarks import transfer as bench
+    from probseg.recordings import save_recordings
+
+    # six recordings in three groups: every inner training side keeps two
+    rng = np.random.default_rng(21)
+    recs = [_recording(i, rng) for i in range(6)]
+    recs = [Recording(r.name, r.data, r.segments, group=f"g{i // 2}") for i, r in enumerate(recs)]
+    folder = tmp_path / "recs"
+    save_recordings(folder, recs, dt=DT, dof_names=["x", "y", "z"])
+    groups = {f"rec{i}": f"g{i // 2}" for i in range(6)}
+    cands = ["paper", "stats+decode"]
+    out = tmp_path / "res"
+    args = ["--real", str(folder), "--variants", "paper", "--select", ",".join(cands)]
+    args += ["--out", str(out), "--stitched-n", "10", "--epochs", "1"]
+    args += ["--param", "width=8", "--param", "depth=2"]
+    assert bench.main(args) == 0
+    runs = [json.loads(line) for line in (out / "transfer_runs.jsonl").read_text().splitlines()]
+    inner = [r for r in runs if r.get("role") == "inner"]
+    outer = [r for r in runs if r.get("role") != "inner"]
+    # 3 outer folds x 2 candidates, and 2 inner folds inside each outer one
+    assert len(outer) == 6 and len(inner) == 12
+    held = {r["fold"]: {groups[n] for n in r["test"]} for r in outer}
+    for r in inner:
+        # an inner fold holds out one training group, never the outer fold's own
+        assert len({groups[n] for n in r["test"]}) == 1
+        assert not {groups[n] for n in r["test"]} & held[r["outer"]]
+    md = (out / "transfer.md").read_text()
+    assert "| select(paper|stats+decode) | per fold |" in md
+    chosen = []
+    for k in range(3):
+        v, scores = bench.select(runs, "recs", k, cands)
+        assert set(scores) == set(cands) and scores[v] == max(scores.values())
+        assert f"- fold {k}: {v} (inner F: " in md
+        chosen.append(next(r for r in outer if r["fold"] == k and r["variant"] == v))
+    # the selected row is the pooled real F of the chosen outer runs
+    key = list(chosen[0]["real"])[0]
+    f = bench._pool([{"x": r["real"][key]} for r in chosen], "x")
+    sel = next(line for line in md.splitlines() if line.startswith("| select("))
+    assert sel.split(" | ")[6] == f"{f:.3f}"  # real F at the headline margin
+    # a tie goes to the first candidate; no inner runs: the first candidate
+    tie = [
+        {"role": "inner", "folder": "f", "outer": 0, "variant": v, "real": {"m": [0.5, 1, 1, 1]}}
+        for v in ("b", "a")
+    ]
+    assert bench.select(tie, "f", 0, ["a", "b"])[0] == "a"
+    assert bench.select([], "f", 0, ["a", "b"]) == ("a", {})
+    # a training side of one group cannot be split
+    one = RecordingSet(
+        [Recording(r.name, r.data, r.segments, group="g") for r in recset.recordings], DT
+    )
+    assert bench.inner_folds(one, [0, 1, 2]) == []
