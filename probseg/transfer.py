@@ -131,7 +131,7 @@ def rest_mask(
     positions, when extra signals such as a force follow them); default all.
     """
     x = np.asarray(x, dtype=np.float64)
-    s = _smooth(_speed(x if columns is None else x[:, :columns]), smooth)
+    s = _smooth(_speed(x[:, :columns]), smooth)  # [:, :None]: every column
     top = np.percentile(s, 95) if len(s) else 0.0
     if top <= 0:
         return np.ones(len(s), dtype=bool)
@@ -241,9 +241,7 @@ def recording_statistics(
             # a slow drift barely moves their median absolute deviation
             m2 = mask[1:] & mask[:-1]
             resid.append(np.diff(x, axis=0)[m2])
-        p95.append(
-            np.percentile(_speed(x if position_columns is None else x[:, :position_columns]), 95)
-        )
+        p95.append(np.percentile(_speed(x[:, :position_columns]), 95))
     d = recs[idx[0]].data.shape[1]
     pc = d if position_columns is None else int(position_columns)
     noise, per_col = 0.0, np.zeros(d)
