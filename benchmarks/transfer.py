@@ -120,27 +120,32 @@ def run_fold(
         warnings.simplefilter("ignore")
         model.fit_recordings(train, dt=margins["eff_dt"])
         fit_s = time.perf_counter() - t0
-        # the library's own held-out tasks: same training recordings, same options
-        opts = [o for o in parse_transfer(transfer) if o in STITCH_OPTIONS]
-        syn = stitch_like(
-            train,
-            n_tasks=100 if synthetic else 1,
-            seed=seed + 12345,
-            options=opts,
-            dt=train.dt if train.dt is not None else margins["eff_dt"],
-            position_columns=POSITION_COLUMNS,
-        )
-    syn_dt = train.dt if train.dt is not None else margins["eff_dt"]
-    syn_pred = model.predict(syn.X, dt=syn_dt)
+        syn_dt = train.dt if train.dt is not None else margins["eff_dt"]
+        syn_test = None
+        if synthetic:
+            # the library's own held-out tasks: same training recordings, same options
+            opts = [o for o in parse_transfer(transfer) if o in STITCH_OPTIONS]
+            syn = stitch_like(
+                train,
+                n_tasks=100,
+                seed=seed + 12345,
+                options=opts,
+                dt=syn_dt,
+                position_columns=POSITION_COLUMNS,
+            )
+            # same margins: seconds, or samples of stitched tasks at the same rate
+            syn_test = _scores(
+                syn.boundaries,
+                model.predict(syn.X, dt=syn_dt),
+                margins,
+                syn_dt if margins["in_seconds"] else None,
+            )
     dts = [recset.dt_of(i) if margins["eff_dt"] is None else margins["eff_dt"] for i in test_idx]
     pred = [
         model.predict([recset.recordings[i].data], dt=d)[0]
         for i, d in zip(test_idx, dts, strict=True)
     ]
     truth = [recset.recordings[i].boundaries for i in test_idx]
-    syn_margins = dict(margins)
-    if not margins["in_seconds"]:
-        syn_margins = margins  # same sample margins on stitched tasks at the same rate
     return {
         "variant": variant,
         "folder": folder,
@@ -148,12 +153,7 @@ def run_fold(
         "test": [recset.recordings[i].name for i in test_idx],
         "fit_s": fit_s,
         "syn_val_f": float(model.synthetic_val_f_),
-        "syn_test": _scores(
-            syn.boundaries,
-            syn_pred,
-            syn_margins,
-            syn_dt if margins["in_seconds"] else None,
-        ),
+        "syn_test": syn_test,
         "real": _scores(truth, pred, margins, dts if margins["in_seconds"] else None),
         "pred": [p.tolist() for p in pred],
         "threshold": float(model.threshold_),
@@ -201,6 +201,15 @@ def select(runs, folder, fold, candidates) -> tuple[str, dict]:
     return next(v for v in candidates if scores.get(v) == best), scores
 
 
+def _cells(rows, keys) -> list[str]:
+    """syn val F, syn test and real F per margin, the gap and the fit time of some runs."""
+    syn = [_pool([{"x": r["syn_test"][k]} for r in rows], "x") for k in keys]
+    real = [_pool([{"x": r["real"][k]} for r in rows], "x") for k in keys]
+    out = [f"{np.mean([r['syn_val_f'] for r in rows]):.3f}"]
+    out += [f"{x:.3f}" for x in syn] + [f"{x:.3f}" for x in real]
+    return out + [f"{syn[0] - real[0]:+.3f}", f"{np.mean([r['fit_s'] for r in rows]):.0f}"]
+
+
 def table(runs, folders, variants, candidates=()) -> list[str]:
     lines = []
     all_runs = runs
@@ -220,16 +229,7 @@ def table(runs, folders, variants, candidates=()) -> list[str]:
             vr = [r for r in fr if r["variant"] == v]
             if not vr:
                 continue
-            syn = [_pool([{"x": r["syn_test"][k]} for r in vr], "x") for k in keys]
-            real = [_pool([{"x": r["real"][k]} for r in vr], "x") for k in keys]
-            row = [
-                v,
-                VARIANTS[v][0],
-                VARIANTS[v][1],
-                f"{np.mean([r['syn_val_f'] for r in vr]):.3f}",
-            ]
-            row += [f"{x:.3f}" for x in syn] + [f"{x:.3f}" for x in real]
-            row += [f"{syn[0] - real[0]:+.3f}", f"{np.mean([r['fit_s'] for r in vr]):.0f}"]
+            row = [v, VARIANTS[v][0], VARIANTS[v][1], *_cells(vr, keys)]
             lines.append("| " + " | ".join(row) + " |")
         if candidates:
             lines += _select_rows(all_runs, fr, folder, keys, candidates)
@@ -250,12 +250,8 @@ def _select_rows(all_runs, fr, folder, keys, candidates) -> list[str]:
         notes.append(f"fold {k}: {v} (inner F: {sc})")
     if not chosen:
         return []
-    syn = [_pool([{"x": r["syn_test"][k]} for r in chosen], "x") for k in keys]
-    real = [_pool([{"x": r["real"][k]} for r in chosen], "x") for k in keys]
     row = [f"select({'|'.join(candidates)})", "per fold", "chosen on the training groups"]
-    row.append(f"{np.mean([r['syn_val_f'] for r in chosen]):.3f}")
-    row += [f"{x:.3f}" for x in syn] + [f"{x:.3f}" for x in real]
-    row += [f"{syn[0] - real[0]:+.3f}", f"{np.mean([r['fit_s'] for r in chosen]):.0f}"]
+    row += _cells(chosen, keys)
     return ["| " + " | ".join(row) + " |", "", *[f"- {n}" for n in notes]]
 
 
