@@ -20,6 +20,11 @@ with a rate; 2 % and 4 % of the median segment length, in samples, without.
 For data without a rate every detector runs at the effective rate that makes
 the headline margin 0.1 s (as ``benchmarks.compare`` does).
 
+Ensemble rows (``ENSEMBLES``: ``default x3``, ``mix3``) train several networks
+per fold and average their probabilities before decoding
+(``NeuralSegmenter(ensemble=...)``); ``mix3`` averages the three candidates
+that ``--select`` chooses between, so it needs no inner folds.
+
 ``--select A,B,...`` adds a row ``select(A|B|...)`` that picks one of the
 variants per fold without looking at the held-out group: every candidate is
 also trained and scored by leave-one-group-out inside the fold's training
@@ -74,6 +79,23 @@ VARIANTS = {
     ),
 }
 
+#: ensembles (see ``NeuralSegmenter(ensemble=...)``): name -> member settings;
+#: members get the seeds ``seed, seed + 1, ...``, and the synthetic test tasks
+#: are stitched with member 0's options
+ENSEMBLES = {
+    # the library default, three seeds
+    "ens3": [{}, {}, {}],
+    # the three candidates of --select, one seed each, averaged instead of chosen
+    "mix3": [
+        {"features": VARIANTS[v][0], "transfer": VARIANTS[v][1]}
+        for v in ("all+template+smooth+periodic", "all+template+smooth", "all")
+    ],
+}
+for _name, _members in ENSEMBLES.items():
+    _m0 = {"features": "periodic", "transfer": VARIANTS["all+template+smooth+periodic"][1]}
+    _m0.update(_members[0])
+    VARIANTS[_name] = (_m0["features"], _m0["transfer"])
+
 
 #: the options that shape the stitched tasks themselves
 STITCH_OPTIONS = ("stats", "template", "smooth", "rest", "augment")
@@ -114,7 +136,10 @@ def run_fold(
 
     feats, transfer = VARIANTS[variant]
     train = resample_recordings(recset, train_idx)
-    model = NeuralSegmenter(features=feats, transfer=transfer, threads=1, seed=seed, **params)
+    ens = {"ensemble": ENSEMBLES[variant]} if variant in ENSEMBLES else {}
+    model = NeuralSegmenter(
+        features=feats, transfer=transfer, threads=1, seed=seed, **params, **ens
+    )
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -210,6 +235,27 @@ def _cells(rows, keys) -> list[str]:
     return out + [f"{syn[0] - real[0]:+.3f}", f"{np.mean([r['fit_s'] for r in rows]):.0f}"]
 
 
+def _describe(members) -> str:
+    """An ensemble's members, as the table's transfer cell."""
+    named = []
+    for m in members:
+        v = next(
+            (
+                k
+                for k, fv in VARIANTS.items()
+                if k not in ENSEMBLES
+                and fv
+                == (
+                    m.get("features", "periodic"),
+                    m.get("transfer", VARIANTS["all+template+smooth+periodic"][1]),
+                )
+            ),
+            str(m),
+        )
+        named.append(v)
+    return "mean of " + " + ".join(named)
+
+
 def table(runs, folders, variants, candidates=()) -> list[str]:
     lines = []
     all_runs = runs
@@ -229,7 +275,10 @@ def table(runs, folders, variants, candidates=()) -> list[str]:
             vr = [r for r in fr if r["variant"] == v]
             if not vr:
                 continue
-            row = [v, VARIANTS[v][0], VARIANTS[v][1], *_cells(vr, keys)]
+            if v in ENSEMBLES:
+                row = [v, "ensemble", _describe(ENSEMBLES[v]), *_cells(vr, keys)]
+            else:
+                row = [v, VARIANTS[v][0], VARIANTS[v][1], *_cells(vr, keys)]
             lines.append("| " + " | ".join(row) + " |")
         if candidates:
             lines += _select_rows(all_runs, fr, folder, keys, candidates)

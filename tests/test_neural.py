@@ -191,3 +191,21 @@ def test_decode_scale_none_counts_one_observation_per_half_receptive_field():
     assert tcn._decode_scale() == pytest.approx(2 / 31)
     assert NeuralSegmenter(arch="bigru", decode_scale=None)._decode_scale() == 0.02
     assert NeuralSegmenter()._decode_scale() == 1.0
+
+
+def test_ensemble_fit_shares_the_split_and_averages(data, fitted):
+    train, test = data
+    ens = NeuralSegmenter(**TINY, ensemble=2).fit(train)
+    # member 0 is the model ensemble=1 trains; member 1 has seed 1 and the same split
+    np.testing.assert_array_equal(
+        np.concatenate(ens._own_outputs(test.trajectories(), 0.01)[0]),
+        np.concatenate(fitted._own_outputs(test.trajectories(), 0.01)[0]),
+    )
+    assert ens.members_[0].seed == 1 and ens.members_[0].n_dofs_ == 3
+    X = test.trajectories()
+    p0 = [1 / (1 + np.exp(-o[0])) for o in fitted._own_outputs(X, 0.01)]
+    p1 = [1 / (1 + np.exp(-o[0])) for o in ens.members_[0]._own_outputs(X, 0.01)]
+    for a, b, c in zip(ens._outputs(X, 0.01), p0, p1, strict=True):
+        np.testing.assert_allclose(1 / (1 + np.exp(-a[0])), (b + c) / 2, rtol=1e-6, atol=1e-7)
+    assert not np.allclose(p0[0], p1[0], atol=1e-3)  # two different networks
+    assert f_score(test.boundaries, ens.predict(test), margin_s=0.1, dt=0.01).f >= 0.9

@@ -854,3 +854,102 @@ def test_transfer_benchmark_selects_on_the_training_groups(tmp_path, recset):
         [Recording(r.name, r.data, r.segments, group="g") for r in recset.recordings], DT
     )
     assert bench.inner_folds(one, [0, 1, 2]) == []
+
+
+def test_mix_outputs_averages_the_members_probabilities():
+    from scipy.special import expit, logit, softmax
+
+    from probseg.segmenters.neural import _mix_outputs
+
+    rng = np.random.default_rng(3)
+    outs = [rng.normal(0, 4, size=(4, 50)) for _ in range(3)]
+    outs[0][0, :5] = [40.0, -40.0, 800.0, -800.0, 0.0]  # saturated logits stay finite
+    mix = _mix_outputs(outs)
+    assert mix.shape == (4, 50) and np.all(np.isfinite(mix))
+    pb = np.mean([expit(o[0]) for o in outs], axis=0)
+    np.testing.assert_allclose(expit(mix[0]), pb, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(mix[0, 5:], logit(pb[5:]), rtol=1e-9, atol=1e-9)
+    pl = np.mean([softmax(o[1:], axis=0) for o in outs], axis=0)
+    np.testing.assert_allclose(softmax(mix[1:], axis=0), pl, rtol=1e-10)
+    np.testing.assert_allclose(np.exp(mix[1:]).sum(axis=0), 1.0, rtol=1e-12)
+    # one member: its own probabilities
+    one = _mix_outputs(outs[1:2])
+    np.testing.assert_allclose(expit(one[0]), expit(outs[1][0]), rtol=1e-12)
+    np.testing.assert_allclose(softmax(one[1:], axis=0), softmax(outs[1][1:], axis=0))
+
+
+def test_ensemble_of_recordings_models_is_the_mean_of_single_models(recset, tmp_path):
+    from probseg.segmenters.neural import NeuralSegmenter
+
+    opts = "stats,rest,augment,decode"
+    x = recset.recordings[3].data
+    single = [
+        NeuralSegmenter(transfer=opts, seed=s, **TINY).fit_recordings(recset, [0, 1, 2])
+        for s in (4, 5)
+    ]
+    ens = NeuralSegmenter(transfer=opts, seed=4, ensemble=2, **TINY)
+    ens.fit_recordings(recset, [0, 1, 2])
+    assert len(ens.members_) == 1 and ens.members_[0].seed == 5
+    # member m is the model of seed + m, its own stitched tasks included
+    want = np.mean([m.predict_proba([x], dt=DT)[0] for m in single], axis=0)
+    np.testing.assert_allclose(ens.predict_proba([x], dt=DT)[0], want, rtol=1e-6, atol=1e-7)
+    assert single[0].predict_proba([x], dt=DT)[0].tolist() != want.tolist()
+    # decoding reads the averaged outputs; labels come from the same decoding
+    assert ens.grammar_ == single[0].grammar_
+    b = ens.predict([x], dt=DT)[0]
+    lab = ens.predict_labels([x], dt=DT)[0]
+    assert len(lab) == len(b) + 1 and lab in ens.grammar_["sequences"]
+    # threshold chosen for the average, on member 0's validation split
+    assert ens.calibrated_on_.startswith("validation split of member 0")
+    assert ens.synthetic_val_f_ == ens.val_f_
+    # saved and loaded: the same members, the same output
+    path = tmp_path / "ens.npz"
+    ens.save(path)
+    again = NeuralSegmenter.load(path)
+    assert len(again.members_) == 1 and again.ensemble == 2
+    np.testing.assert_array_equal(
+        again.predict_proba([x], dt=DT)[0], ens.predict_proba([x], dt=DT)[0]
+    )
+    np.testing.assert_array_equal(again.predict([x], dt=DT)[0], b)
+    # a member file cut short is refused with a clear error
+    arrays = dict(np.load(path, allow_pickle=False))
+    del arrays[next(k for k in arrays if k.startswith("member1/weights/"))]
+    np.savez(tmp_path / "cut.npz", **arrays)
+    with pytest.raises(ValueError, match="do not fit the architecture|incomplete"):
+        NeuralSegmenter.load(tmp_path / "cut.npz")
+
+
+def test_ensemble_members_may_differ_in_features_and_options(recset):
+    from probseg.segmenters.neural import NeuralSegmenter
+
+    members = [
+        {"features": "periodic", "transfer": "stats,template,smooth,rest,calibrate"},
+        {"features": "speed", "transfer": "stats,rest,augment,calibrate", "seed": 11},
+    ]
+    ens = NeuralSegmenter(ensemble=members, **TINY).fit_recordings(recset, [0, 1, 2])
+    assert ens.features_ == "periodic" and ens.members_[0].features_ == "speed"
+    assert ens.members_[0].seed == 11 and ens.members_[0].net_.inp.in_channels == 13
+    # calibrate: the average's threshold is chosen on the recordings
+    assert ens.calibrated_on_.startswith("3 labelled trajectories")
+    assert ens.grammar_ is None
+    assert len(ens.predict([recset.recordings[3].data], dt=DT)) == 1
+
+
+@pytest.mark.parametrize(
+    "ensemble, match",
+    [
+        (0, "positive integer"),
+        ("3", "positive integer or a list"),
+        (True, "positive integer or a list"),
+        ([], "empty list"),
+        ([{"model_dt": 0.01}], "cannot differ between members"),
+        (["speed"], "must be a dict"),
+        ([{"features": "fourier"}], r"ensemble\[0\]: features"),
+        ([{}, {"transfer": "stats"}], "same decode and calibrate options"),
+    ],
+)
+def test_ensemble_bad_settings(recset, ensemble, match):
+    from probseg.segmenters.neural import NeuralSegmenter
+
+    with pytest.raises(ValueError, match=match):
+        NeuralSegmenter(ensemble=ensemble, **TINY).fit_recordings(recset, [0, 1, 2])

@@ -43,6 +43,13 @@ it does not give the architecture. probseg's detector:
   cannot be predicted: their segments get the nearest known label, and
   sequence decoding only produces the training recordings' sequences.
 
+* **Ensembles** (``ensemble``): several networks, each with its own seed
+  (and, from :meth:`NeuralSegmenter.fit_recordings`, its own stitched tasks,
+  or its own features and ``transfer`` options), whose probabilities are
+  averaged before the decision or the sequence decoding. One network's
+  result on real recordings depends on its seed more than on most options
+  (``benchmarks.transfer``); the average of a few depends on it less.
+
 Training runs on the CPU by default (``device="auto"`` takes a GPU when one is
 present), batched with padding and bucketing by length, with a validation
 F-score every epoch, early stopping, a cosine learning-rate schedule, a
@@ -70,6 +77,7 @@ __all__ = ["NeuralSegmenter", "decode_sequences", "features", "n_features", "per
 
 ARCHS = ("tcn", "bigru")
 _WEIGHTS_PREFIX = "weights/"
+_MEMBER_PREFIX = "member"
 
 
 #: channels of every feature set for the three position columns alone
@@ -219,6 +227,46 @@ def n_features(kind: str, n_extra: int = 0) -> int:
     if kind not in FEATURE_SETS:
         raise ValueError(f"features must be one of {tuple(FEATURE_SETS)}; got {kind!r}")
     return FEATURE_SETS[kind] + 2 * int(n_extra)
+
+
+#: settings an ``ensemble`` member may set for itself; the others (rate,
+#: margin, decoding) are the ensemble's
+MEMBER_SETTINGS = (
+    "seed",
+    "features",
+    "transfer",
+    "width",
+    "dropout",
+    "target_sigma",
+    "pos_weight",
+    "label_weight",
+    "epochs",
+    "lr",
+    "weight_decay",
+    "stitched_n",
+    "finetune_epochs",
+)
+
+
+def _mix_outputs(outs: list[np.ndarray]) -> np.ndarray:
+    """Network outputs (boundary logit, label logits) of an averaged ensemble.
+
+    The boundary probabilities and the label probabilities of the members
+    are averaged (a mixture), and returned in the same form: the logit of
+    the mean boundary probability, and log mean label probabilities (valid
+    logits of the mean distribution).
+    """
+    stack = np.stack([np.asarray(o, dtype=np.float64) for o in outs])  # (M, 1 + K, T)
+    log_m = np.log(len(outs))
+    # log of the mean of sigmoid(z) and of 1 - sigmoid(z), stably
+    lp = np.logaddexp.reduce(-np.logaddexp(0.0, -stack[:, 0]), axis=0) - log_m
+    lq = np.logaddexp.reduce(-np.logaddexp(0.0, stack[:, 0]), axis=0) - log_m
+    rows = [lp - lq]
+    if stack.shape[1] > 1:
+        z = stack[:, 1:]
+        logp = z - np.logaddexp.reduce(z, axis=1, keepdims=True)
+        rows.extend(np.logaddexp.reduce(logp, axis=0) - log_m)
+    return np.vstack(rows)
 
 
 def _smoothed_targets(n: int, bounds: np.ndarray, sigma: float) -> np.ndarray:
@@ -546,6 +594,18 @@ class NeuralSegmenter(Segmenter):
         observation per half receptive field), 0.02 for the BiGRU. Default
         1: on the grating recordings the duration prior then overrules a
         label head that is right (``benchmarks.transfer``).
+    ensemble : int or list of dict
+        Networks to train and average (a mixture of their boundary and
+        label probabilities). An int ``k``: ``k`` members with seeds
+        ``seed, seed + 1, ...`` and otherwise the same settings; member 0 is
+        the model ``ensemble=1`` would train. A list of dicts: one member per
+        dict, whose keys override :data:`MEMBER_SETTINGS` for that member
+        (seed ``seed + m`` unless given). With :meth:`fit` the members share
+        the training data and validation split; with :meth:`fit_recordings`
+        each stitches its own tasks. The decision threshold is chosen for the
+        average on member 0's validation split, which the other members have
+        not trained on. All members must agree on the ``decode`` and
+        ``calibrate`` options.
     """
 
     supervised = True
@@ -586,6 +646,7 @@ class NeuralSegmenter(Segmenter):
         finetune_epochs: int = 10,
         duration_prior: bool = True,
         decode_scale: float | None = 1.0,
+        ensemble: int | list = 1,
     ) -> None:
         self.arch = arch
         self.width = width
@@ -614,6 +675,7 @@ class NeuralSegmenter(Segmenter):
         self.finetune_epochs = finetune_epochs
         self.duration_prior = duration_prior
         self.decode_scale = decode_scale
+        self.ensemble = ensemble
 
     @classmethod
     def _get_test_params(cls) -> dict:
@@ -670,6 +732,78 @@ class NeuralSegmenter(Segmenter):
             v = getattr(self, name)
             if int(v) != v or v < 1:
                 raise ValueError(f"{name} must be a positive integer; got {v!r}")
+        specs = self._member_specs()
+        shared = None
+        for m, spec in enumerate(specs):
+            opts = set(parse_transfer(spec.get("transfer", self.transfer)))
+            if spec.get("features", "auto") not in ("auto", *FEATURE_SETS):
+                raise ValueError(
+                    f"ensemble[{m}]: features must be 'auto' or one of {tuple(FEATURE_SETS)}; "
+                    f"got {spec['features']!r}"
+                )
+            key = opts & {"decode", "calibrate"}
+            if shared is not None and key != shared:
+                raise ValueError(
+                    f"ensemble[{m}]: every member needs the same decode and calibrate options; "
+                    f"member 0 has {sorted(shared)}, this one {sorted(key)}"
+                )
+            shared = key
+
+    def _member_specs(self) -> list[dict]:
+        """The overrides of every ensemble member (validated)."""
+        e = self.ensemble
+        if isinstance(e, bool) or not isinstance(e, (int, np.integer, list, tuple)):
+            raise ValueError(f"ensemble must be a positive integer or a list of dicts; got {e!r}")
+        if isinstance(e, (int, np.integer)):
+            if e < 1:
+                raise ValueError(f"ensemble must be a positive integer; got {e!r}")
+            return [{"seed": self.seed + m} for m in range(int(e))]
+        if not e:
+            raise ValueError("ensemble: an empty list has no members")
+        out = []
+        for m, d in enumerate(e):
+            if not isinstance(d, dict):
+                raise ValueError(f"ensemble[{m}] must be a dict of settings; got {d!r}")
+            bad = sorted(set(d) - set(MEMBER_SETTINGS))
+            if bad:
+                raise ValueError(
+                    f"ensemble[{m}]: {bad} cannot differ between members; a member may set "
+                    f"{list(MEMBER_SETTINGS)}"
+                )
+            out.append({"seed": self.seed + m, **d})
+        return out
+
+    def _fit_members(self, fit_one, same_split: bool) -> None:
+        """Train every ensemble member with ``fit_one(member)``; adopt member 0's state."""
+        members = []
+        specs = self._member_specs()
+        for m, spec in enumerate(specs):
+            params = {**self.get_params(), "ensemble": 1, **spec}
+            if self.checkpoint:
+                params["checkpoint"] = f"{self.checkpoint}.member{m}"
+            c = type(self)(**params)
+            if same_split:
+                c._split_seed = self.seed
+            fit_one(c)
+            members.append(c)
+        head = members[0]
+        for m, c in enumerate(members[1:], start=1):
+            if c.classes_ != head.classes_:
+                raise ValueError(
+                    f"ensemble member {m} learned the labels {c.classes_}, member 0 "
+                    f"{head.classes_}; members must see the same labels"
+                )
+        for k, v in vars(head).items():
+            if k.endswith("_") and not k.startswith("_"):
+                setattr(self, k, v)
+        self.members_ = members[1:]
+        # the average's decision, on member 0's validation split
+        Xv, Bv = head._val_split
+        probs = [1.0 / (1.0 + np.exp(-o[0])) for o in self._outputs(Xv, self.model_dt_)]
+        self.threshold_, self.min_distance_, self.val_f_ = self._tune_decision(
+            probs, Bv, self.margin_samples_
+        )
+        self.calibrated_on_ = "validation split of member 0's training data"
 
     def receptive_field(self) -> int:
         """Samples of context the TCN sees (at ``model_dt``); -1 for the BiGRU (all)."""
@@ -748,6 +882,10 @@ class NeuralSegmenter(Segmenter):
     # ---------------------------------------------------------------- fit
     def _fit(self, X, boundaries, labels, dt) -> None:
         self._validate()
+        if len(self._member_specs()) > 1:
+            self._fit_members(lambda c: c.fit(X, boundaries, labels, dt), same_split=True)
+            return
+        self.members_ = []
         torch, device = self._torch()
         if X[0].shape[1] < POSITION_COLUMNS:
             raise ValueError(
@@ -777,7 +915,7 @@ class NeuralSegmenter(Segmenter):
         k = len(self.classes_)
         targets, classes = self._targets(feats, Bm, labels)
         # split
-        rng = np.random.default_rng(self.seed)
+        rng = np.random.default_rng(getattr(self, "_split_seed", self.seed))
         n = len(feats)
         n_val = max(1, int(round(self.val_fraction * n))) if n > 1 else 0
         perm = rng.permutation(n)
@@ -800,6 +938,7 @@ class NeuralSegmenter(Segmenter):
         self.margin_samples_ = margin
         val_feats = [feats[i] for i in val_idx]
         val_bounds = [Bm[i] for i in val_idx]
+        self._val_split = ([Xm[i] for i in val_idx], val_bounds)  # for an ensemble's decision
         state = self._train_loop(
             net,
             [feats[i] for i in tr_idx],
@@ -956,6 +1095,22 @@ class NeuralSegmenter(Segmenter):
                 f"({recordings.dof_names}); use a Cartesian folder (or map joints through FK)"
             )
         dt_use = recordings.dt if recordings.dt is not None else dt
+        if len(self._member_specs()) > 1:
+            self._fit_members(
+                lambda c: c.fit_recordings(recordings, idx, dt=dt, n_stitched=n_stitched),
+                same_split=False,
+            )
+            self.synthetic_val_f_ = self.val_f_
+            # the members agree on decode and calibrate (checked in _validate)
+            head = set(parse_transfer(self._member_specs()[0].get("transfer", self.transfer)))
+            if "calibrate" in head and self.grammar_ is None:
+                self.calibrate(
+                    [np.asarray(recordings.recordings[i].data, dtype=np.float64) for i in idx],
+                    [recordings.recordings[i].boundaries for i in idx],
+                    dt=dt_use,
+                )
+            return self
+        self.members_ = []
         gen = stitch_like(
             recordings,
             idx,
@@ -1063,9 +1218,8 @@ class NeuralSegmenter(Segmenter):
                 np.unique(np.clip(np.rint(b * mapping[0]).astype(np.int64), 1, len(x) - 1))
                 for b, x in zip(bounds, Xc, strict=True)
             ]
-        torch, device = self._torch()
         _, Bm = self._model_bounds(Xc, bounds, dt_used)
-        probs = self._proba_feats(self.net_, self._model_inputs(Xc, dt_used), torch, device)
+        probs = [1.0 / (1.0 + np.exp(-o[0])) for o in self._outputs(Xc, dt_used)]
         self.threshold_, self.min_distance_, self.calibration_f_ = self._tune_decision(
             probs, Bm, self.margin_samples_
         )
@@ -1219,11 +1373,19 @@ class NeuralSegmenter(Segmenter):
         return feats
 
     def _outputs(self, X, dt):
+        """Network outputs at the model's rate; an ensemble's averaged (:func:`_mix_outputs`)."""
+        outs = self._own_outputs(X, dt)
+        members = getattr(self, "members_", None) or []
+        if not members:
+            return outs
+        every = [outs] + [c._own_outputs(X, dt) for c in members]
+        return [_mix_outputs([o[i] for o in every]) for i in range(len(outs))]
+
+    def _own_outputs(self, X, dt):
         torch, device = self._torch()
         self.net_.to(device).eval()
         feats = self._model_inputs(X, dt)
-        outs = self._forward_feats(self.net_, feats, torch, device)
-        return outs
+        return self._forward_feats(self.net_, feats, torch, device)
 
     def _scale_back(self, X, dt):
         mdt = self.model_dt_
@@ -1317,24 +1479,44 @@ class NeuralSegmenter(Segmenter):
     def _get_state(self):
         js, arrays = super()._get_state()
         js.pop("net_", None)
+        members = js.pop("members_", None) or []
         for k_, v in self.net_.state_dict().items():
             arrays[_WEIGHTS_PREFIX + k_] = v.detach().cpu().numpy()
-        js["format_version"] = 1
+        js["format_version"] = 2
         js["n_classes"] = len(self.classes_)
+        js["members"] = []
+        for m, c in enumerate(members, start=1):
+            cjs, carr = c._get_state()
+            js["members"].append({"params": c.get_params(), "state": cjs})
+            arrays.update({f"{_MEMBER_PREFIX}{m}/{k_}": v for k_, v in carr.items()})
         return js, arrays
 
     def _set_state(self, js, arrays):
         import torch
 
-        if js.get("format_version") != 1:
+        if js.get("format_version") not in (1, 2):
             raise ValueError(
-                f"saved NeuralSegmenter has format {js.get('format_version')}; expected 1"
+                f"saved NeuralSegmenter has format {js.get('format_version')}; expected 1 or 2"
             )
-        weights = {
-            k[len(_WEIGHTS_PREFIX) :]: v for k, v in arrays.items() if k.startswith(_WEIGHTS_PREFIX)
-        }
-        rest = {k: v for k, v in arrays.items() if not k.startswith(_WEIGHTS_PREFIX)}
         js = dict(js)
+        members = js.pop("members", [])
+        own = {k: v for k, v in arrays.items() if not k.startswith(_MEMBER_PREFIX)}
+        self.members_ = []
+        for m, spec in enumerate(members, start=1):
+            head = f"{_MEMBER_PREFIX}{m}/"
+            try:
+                c = type(self)(**spec["params"])
+                c._set_state(
+                    spec["state"],
+                    {k[len(head) :]: v for k, v in arrays.items() if k.startswith(head)},
+                )
+            except (KeyError, TypeError) as exc:
+                raise ValueError(f"saved ensemble member {m} is incomplete ({exc})") from None
+            self.members_.append(c)
+        weights = {
+            k[len(_WEIGHTS_PREFIX) :]: v for k, v in own.items() if k.startswith(_WEIGHTS_PREFIX)
+        }
+        rest = {k: v for k, v in own.items() if not k.startswith(_WEIGHTS_PREFIX)}
         n_classes = js.pop("n_classes")
         js.pop("format_version")
         super()._set_state(js, rest)
