@@ -953,3 +953,33 @@ def test_ensemble_bad_settings(recset, ensemble, match):
 
     with pytest.raises(ValueError, match=match):
         NeuralSegmenter(ensemble=ensemble, **TINY).fit_recordings(recset, [0, 1, 2])
+
+
+def test_base_fit_recordings_tells_stitching_which_columns_are_positions(recset_force, monkeypatch):
+    import probseg.transfer as tr
+    from probseg.segmenters.base import Segmenter
+
+    seen = []
+    real = tr.stitch_like
+
+    def spy(*args, **kwargs):
+        seen.append(kwargs.get("position_columns"))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(tr, "stitch_like", spy)
+
+    class Fits(Segmenter):
+        trains_on_stitched = True
+
+        def _fit(self, X, boundaries, labels, dt):
+            self.width_ = X[0].shape[1]
+
+        def _predict(self, X, dt):
+            return [np.array([], dtype=np.int64) for _ in X]
+
+    class FitsPositions(Fits):
+        position_columns = 3
+
+    assert Fits().fit_recordings(recset_force, [0, 1, 2], n_stitched=3).width_ == 4
+    assert FitsPositions().fit_recordings(recset_force, [0, 1, 2], n_stitched=3).width_ == 4
+    assert seen == [None, 3]

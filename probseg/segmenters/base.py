@@ -266,6 +266,10 @@ class Segmenter(abc.ABC):
     min_length: ClassVar[int] = 3
     #: view of a SegmentationDataset a segmenter reads, unless told otherwise
     default_view: ClassVar[str] = "cartesian"
+    #: how many leading columns are positions; the rest are other signals (a
+    #: force) that stitching carries but rests, speeds and rotations ignore.
+    #: None: every column is a position
+    position_columns: ClassVar[int | None] = None
 
     # ------------------------------------------------------- parameters
     @classmethod
@@ -396,7 +400,8 @@ class Segmenter(abc.ABC):
         and labels), or, for a class with ``trains_on_stitched = True``, on
         ``n_stitched`` (default 200) StitchMP tasks stitched from a library of
         their labelled segments (:func:`probseg.transfer.stitch_like` with the
-        recordings' label sequences and durations). Segmenters that build
+        recordings' label sequences and durations; the class attribute
+        ``position_columns`` says which columns are positions). Segmenters that build
         their training data otherwise override it (the neural detector has
         its own options).
 
@@ -420,7 +425,12 @@ class Segmenter(abc.ABC):
             from ..transfer import stitch_like
 
             gen = stitch_like(
-                recordings, list(idx), n_tasks=int(n_stitched or 200), options="stats", dt=dt_use
+                recordings,
+                list(idx),
+                n_tasks=int(n_stitched or 200),
+                options="stats",
+                dt=dt_use,
+                position_columns=self.position_columns,
             )
             return self.fit(gen.X, gen.boundaries, gen.labels, dt=dt_use)
         return self.fit(

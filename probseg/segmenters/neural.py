@@ -616,6 +616,7 @@ class NeuralSegmenter(Segmenter):
     #: stitched from a library of the training recordings' segments (the paper's
     #: protocol), not on the recordings themselves
     trains_on_stitched = True
+    position_columns = POSITION_COLUMNS
 
     def __init__(
         self,
