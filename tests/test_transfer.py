@@ -983,3 +983,59 @@ def test_base_fit_recordings_tells_stitching_which_columns_are_positions(recset_
     assert Fits().fit_recordings(recset_force, [0, 1, 2], n_stitched=3).width_ == 4
     assert FitsPositions().fit_recordings(recset_force, [0, 1, 2], n_stitched=3).width_ == 4
     assert seen == [None, 3]
+
+
+def _force_vector(recset_force, normal):
+    """recset_force with its force as a 3-vector along ``normal``."""
+    n = np.asarray(normal, dtype=np.float64) / np.linalg.norm(normal)
+    recs = [
+        Recording(
+            r.name, np.hstack([r.data[:, :3], r.data[:, 3:4] * n[None]]), r.segments, group=r.group
+        )
+        for r in recset_force.recordings
+    ]
+    return RecordingSet(recs, DT, "cartesian", ["x", "y", "z", "fx", "fy", "fz"])
+
+
+def test_norm_signals_do_not_change_when_the_force_turns(recset_force, tmp_path):
+    from scipy.spatial.transform import Rotation
+
+    from probseg.segmenters.neural import NeuralSegmenter, features, n_features
+
+    rs = _force_vector(recset_force, [0.0, 0.0, -1.0])
+    x = rs.recordings[3].data
+    turn = Rotation.from_rotvec([0.4, -0.3, 0.2]).as_matrix()
+    xt = np.hstack([x[:, :3], x[:, 3:] @ turn.T])
+    assert not np.allclose(xt[:, 3:], x[:, 3:], atol=1.0)
+    f = features(x, DT, "periodic", signals="norm")
+    assert f.shape == (len(x), n_features("periodic", 3, "norm")) == (len(x), 17)
+    assert n_features("periodic", 3) == 21
+    np.testing.assert_allclose(f[:, -2], np.linalg.norm(x[:, 3:], axis=1), rtol=1e-6)
+    np.testing.assert_allclose(
+        f[:, -1], np.gradient(np.linalg.norm(x[:, 3:], axis=1), DT), rtol=1e-5, atol=1e-3
+    )
+    np.testing.assert_allclose(features(xt, DT, "periodic", signals="norm"), f, atol=1e-4)
+    # a detector reading the norm gives the same output on the turned force
+    m = NeuralSegmenter(signals="norm", **TINY).fit_recordings(rs, [0, 1, 2])
+    assert m.net_.inp.in_channels == 17
+    np.testing.assert_allclose(
+        m.predict_proba([xt], dt=DT)[0], m.predict_proba([x], dt=DT)[0], atol=1e-4
+    )
+    path = tmp_path / "norm.npz"
+    m.save(path)
+    np.testing.assert_array_equal(
+        NeuralSegmenter.load(path).predict_proba([x], dt=DT)[0], m.predict_proba([x], dt=DT)[0]
+    )
+    # one reading the components does not
+    c = NeuralSegmenter(**TINY).fit_recordings(rs, [0, 1, 2])
+    assert c.net_.inp.in_channels == 21
+    assert not np.allclose(c.predict_proba([xt], dt=DT)[0], c.predict_proba([x], dt=DT)[0])
+    # bad input: not 3-vectors, unknown mode
+    with pytest.raises(ValueError, match="not a multiple of 3"):
+        features(recset_force.recordings[0].data, DT, signals="norm")
+    with pytest.raises(ValueError, match="1 such columns"):
+        NeuralSegmenter(signals="norm", **TINY).fit_recordings(recset_force, [0, 1, 2])
+    with pytest.raises(ValueError, match="signals must be one of"):
+        NeuralSegmenter(signals="vector", **TINY).fit_recordings(rs, [0, 1, 2])
+    with pytest.raises(ValueError, match="signals must be one of"):
+        n_features("speed", 3, "magnitude")

@@ -9,7 +9,8 @@ it does not give the architecture. probseg's detector:
   trajectory's mean, velocity, acceleration and speed, standardised with
   statistics learned at fit time (saved with the model). Columns after x y z
   are extra signals (a measured force, a gripper opening): each adds its
-  value and its rate of change (:func:`features`), and a model fitted with
+  value and its rate of change (:func:`features`; with ``signals="norm"``
+  each 3-vector adds its norm and the norm's rate), and a model fitted with
   ``E`` of them predicts on trajectories with the same ``3 + E`` columns.
 * **Network** (``arch``): ``"tcn"``, a stack of non-causal dilated residual 1-D
   convolutions (dilations 1, 2, 4, ...; receptive field printed by
@@ -161,8 +162,16 @@ def periodicity(v: np.ndarray, window: int, lags: tuple[int, int]) -> np.ndarray
     return out
 
 
+#: how :func:`features` reads the columns after x y z
+SIGNAL_MODES = ("components", "norm")
+
+
 def features(
-    x: np.ndarray, dt: float, kind: str = "kinematic", window: int | None = None
+    x: np.ndarray,
+    dt: float,
+    kind: str = "kinematic",
+    window: int | None = None,
+    signals: str = "components",
 ) -> np.ndarray:
     """Per-step features of one Cartesian trajectory.
 
@@ -170,8 +179,7 @@ def features(
     ----------
     x : ndarray, shape (T, 3 + E)
         Cartesian positions, then ``E >= 0`` extra signals (a measured
-        force, a gripper opening). Every extra signal adds two channels, its
-        value and its rate of change, after the position features.
+        force, a gripper opening), read as ``signals`` says.
     dt : float
     kind : {"kinematic", "speed", "motion", "periodic"}
         ``"kinematic"``: position minus its mean (3), velocity (3),
@@ -187,10 +195,18 @@ def features(
         repeated stroke or circle from a single reach.
     window : int, optional
         Samples of the running mean (``"speed"`` and ``"motion"``).
+    signals : {"components", "norm"}
+        ``"components"``: every extra column adds two channels, its value and
+        its rate of change, after the position features. ``"norm"``: the
+        extra columns are 3-vectors (a force, a torque; ``E`` a multiple of
+        3), and each adds the norm and the norm's rate of change. The norm
+        does not change when the vector turns, as when the same tool presses
+        on a tilted surface, just as the speed does not when the workspace
+        turns.
 
     Returns
     -------
-    ndarray, shape (T, n_features(kind, E)), float32
+    ndarray, shape (T, n_features(kind, E, signals)), float32
     """
     if kind not in FEATURE_SETS:
         raise ValueError(f"features must be one of {tuple(FEATURE_SETS)}; got {kind!r}")
@@ -201,6 +217,7 @@ def features(
             f"got {x.shape}"
         )
     x, extra = x[:, :POSITION_COLUMNS], x[:, POSITION_COLUMNS:]
+    extra = _signal_values(extra, signals)
     pos = x - x.mean(axis=0, keepdims=True)
     vel = np.gradient(x, dt, axis=0) if len(x) > 1 else np.zeros_like(x)
     acc = np.gradient(vel, dt, axis=0) if len(x) > 1 else np.zeros_like(x)
@@ -222,11 +239,28 @@ def features(
     return np.concatenate(parts, axis=1).astype(np.float32)
 
 
-def n_features(kind: str, n_extra: int = 0) -> int:
+def _signal_values(extra: np.ndarray, signals: str) -> np.ndarray:
+    """The extra columns as :func:`features` reads them (see ``signals`` there)."""
+    if signals not in SIGNAL_MODES:
+        raise ValueError(f"signals must be one of {SIGNAL_MODES}; got {signals!r}")
+    if signals == "components" or extra.shape[1] == 0:
+        return extra
+    if extra.shape[1] % 3:
+        raise ValueError(
+            f'signals="norm" reads the columns after x y z as 3-vectors; there are '
+            f"{extra.shape[1]}, not a multiple of 3"
+        )
+    return np.linalg.norm(extra.reshape(len(extra), -1, 3), axis=2)
+
+
+def n_features(kind: str, n_extra: int = 0, signals: str = "components") -> int:
     """Channels of :func:`features` for ``n_extra`` signals beside the positions."""
     if kind not in FEATURE_SETS:
         raise ValueError(f"features must be one of {tuple(FEATURE_SETS)}; got {kind!r}")
-    return FEATURE_SETS[kind] + 2 * int(n_extra)
+    if signals not in SIGNAL_MODES:
+        raise ValueError(f"signals must be one of {SIGNAL_MODES}; got {signals!r}")
+    n = int(n_extra) if signals == "components" else int(n_extra) // 3
+    return FEATURE_SETS[kind] + 2 * n
 
 
 #: settings an ``ensemble`` member may set for itself; the others (rate,
@@ -234,6 +268,7 @@ def n_features(kind: str, n_extra: int = 0) -> int:
 MEMBER_SETTINGS = (
     "seed",
     "features",
+    "signals",
     "transfer",
     "width",
     "dropout",
@@ -594,6 +629,10 @@ class NeuralSegmenter(Segmenter):
         observation per half receptive field), 0.02 for the BiGRU. Default
         1: on the grating recordings the duration prior then overrules a
         label head that is right (``benchmarks.transfer``).
+    signals : {"components", "norm"}
+        How the columns after x y z enter the features (see
+        :func:`features`): each column on its own, or the norm of each
+        3-vector (a force), which a turned surface does not change.
     ensemble : int or list of dict
         Networks to train and average (a mixture of their boundary and
         label probabilities). An int ``k``: ``k`` members with seeds
@@ -648,6 +687,7 @@ class NeuralSegmenter(Segmenter):
         duration_prior: bool = True,
         decode_scale: float | None = 1.0,
         ensemble: int | list = 1,
+        signals: str = "components",
     ) -> None:
         self.arch = arch
         self.width = width
@@ -677,6 +717,7 @@ class NeuralSegmenter(Segmenter):
         self.duration_prior = duration_prior
         self.decode_scale = decode_scale
         self.ensemble = ensemble
+        self.signals = signals
 
     @classmethod
     def _get_test_params(cls) -> dict:
@@ -733,6 +774,8 @@ class NeuralSegmenter(Segmenter):
             v = getattr(self, name)
             if int(v) != v or v < 1:
                 raise ValueError(f"{name} must be a positive integer; got {v!r}")
+        if self.signals not in SIGNAL_MODES:
+            raise ValueError(f"signals must be one of {SIGNAL_MODES}; got {self.signals!r}")
         specs = self._member_specs()
         shared = None
         for m, spec in enumerate(specs):
@@ -741,6 +784,10 @@ class NeuralSegmenter(Segmenter):
                 raise ValueError(
                     f"ensemble[{m}]: features must be 'auto' or one of {tuple(FEATURE_SETS)}; "
                     f"got {spec['features']!r}"
+                )
+            if spec.get("signals", self.signals) not in SIGNAL_MODES:
+                raise ValueError(
+                    f"ensemble[{m}]: signals must be one of {SIGNAL_MODES}; got {spec['signals']!r}"
                 )
             key = opts & {"decode", "calibrate"}
             if shared is not None and key != shared:
@@ -842,7 +889,7 @@ class NeuralSegmenter(Segmenter):
         step = self.model_dt_ if self.model_dt_ is not None else 1.0
         window = None if self.model_dt_ is not None else 25
         kind = self._feature_kind()
-        return [features(self._to_model_rate(x, dt), step, kind, window) for x in X]
+        return [features(self._to_model_rate(x, dt), step, kind, window, self.signals) for x in X]
 
     def _feature_kind(self) -> str:
         """The feature set in use: ``features``, with ``"auto"`` resolved at fit time."""
@@ -907,7 +954,7 @@ class NeuralSegmenter(Segmenter):
             self.features_ = "periodic" if getattr(self, "_from_recordings", False) else "kinematic"
         else:
             self.features_ = self.features
-        raw = [features(x, step, self.features_, window) for x in Xm]
+        raw = [features(x, step, self.features_, window, self.signals) for x in Xm]
         cat = np.concatenate(raw)
         self.feat_mean_ = cat.mean(axis=0).astype(np.float32)
         self.feat_std_ = (cat.std(axis=0) + 1e-6).astype(np.float32)
@@ -928,7 +975,7 @@ class NeuralSegmenter(Segmenter):
         torch.manual_seed(self.seed)
         net = _build_net(
             self.arch,
-            n_features(self._feature_kind(), X[0].shape[1] - POSITION_COLUMNS),
+            n_features(self._feature_kind(), X[0].shape[1] - POSITION_COLUMNS, self.signals),
             self.width,
             self.depth,
             self.kernel,
@@ -1096,6 +1143,13 @@ class NeuralSegmenter(Segmenter):
                 f"({recordings.dof_names}); use a Cartesian folder (or map joints through FK)"
             )
         dt_use = recordings.dt if recordings.dt is not None else dt
+        for m, spec in enumerate(self._member_specs()):
+            if spec.get("signals", self.signals) == "norm" and (d - POSITION_COLUMNS) % 3:
+                raise ValueError(
+                    f'signals="norm" (ensemble member {m}) reads the columns after x y z as '
+                    f"3-vectors; the recordings have {d - POSITION_COLUMNS} such columns "
+                    f"({recordings.dof_names})"
+                )
         if len(self._member_specs()) > 1:
             self._fit_members(
                 lambda c: c.fit_recordings(recordings, idx, dt=dt, n_stitched=n_stitched),
@@ -1523,7 +1577,7 @@ class NeuralSegmenter(Segmenter):
         super()._set_state(js, rest)
         net = _build_net(
             self.arch,
-            n_features(self._feature_kind(), int(self.n_dofs_) - POSITION_COLUMNS),
+            n_features(self._feature_kind(), int(self.n_dofs_) - POSITION_COLUMNS, self.signals),
             self.width,
             self.depth,
             self.kernel,
