@@ -1039,3 +1039,27 @@ def test_norm_signals_do_not_change_when_the_force_turns(recset_force, tmp_path)
         NeuralSegmenter(signals="vector", **TINY).fit_recordings(rs, [0, 1, 2])
     with pytest.raises(ValueError, match="signals must be one of"):
         n_features("speed", 3, "magnitude")
+
+
+def test_transfer_benchmark_ensemble_rows(tmp_path, recset):
+    import json
+
+    from benchmarks import transfer as bench
+    from probseg.recordings import save_recordings
+    from probseg.segmenters.neural import MEMBER_SETTINGS
+
+    for members in bench.ENSEMBLES.values():
+        assert all(set(m) <= set(MEMBER_SETTINGS) for m in members) and len(members) == 3
+    folder = tmp_path / "recs"
+    save_recordings(folder, list(recset.recordings[:3]), dt=DT, dof_names=["x", "y", "z"])
+    out = tmp_path / "res"
+    args = ["--real", str(folder), "--variants", "mix3", "--out", str(out), "--stitched-n", "8"]
+    args += ["--epochs", "1", "--finetune-epochs", "1", "--param", "width=8", "--param", "depth=2"]
+    assert bench.main(args) == 0
+    runs = [json.loads(line) for line in (out / "transfer_runs.jsonl").read_text().splitlines()]
+    assert len(runs) == 3 and all(r["variant"] == "mix3" for r in runs)
+    md = (out / "transfer.md").read_text()
+    assert (
+        "| mix3 | ensemble | mean of all+template+smooth+periodic + all+template+smooth + all |"
+        in md
+    )
