@@ -70,6 +70,12 @@ Outputs (in ``--out``, default ``results/``)
     The settings (threads included) and the table at the headline margin.
 ``compare_f_vs_margin.png``
     F against the margin for every segmenter, one panel per test set.
+``real_folds.jsonl``
+    ``--real``: one line per finished (segmenter, folder, fold) with its
+    predictions and times. A rerun with the same data, segmenter settings
+    and code (a hash of the ``probseg`` and ``baselines`` sources) takes
+    those folds from it, so a long comparison that was interrupted resumes;
+    ``--fresh`` fits every fold again.
 ``dataset_summary.json``, ``dataset_preview.png``
     The first training set and a plot of a few of its tasks. ``--preview``
     writes only these (no comparison).
@@ -84,6 +90,7 @@ for _k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import csv  # noqa: E402
+import functools  # noqa: E402
 import hashlib  # noqa: E402
 import json  # noqa: E402
 import math  # noqa: E402
@@ -634,8 +641,73 @@ def regimes_of(text: str) -> list[str]:
 
 
 # ------------------------------------------------------------- real data
-def run_real(args, path: str, entries, result: Result) -> None:
-    """Leave-one-group-out cross-validation on a labelled-recordings folder."""
+#: file in ``--out`` with one line per finished (segmenter, folder, fold)
+FOLDS_LOG = "real_folds.jsonl"
+
+
+def _read_folds(path: Path) -> dict[str, dict]:
+    """Finished folds of earlier runs, by key; lines cut by an interruption are skipped."""
+    done: dict[str, dict] = {}
+    if not path.exists():
+        return done
+    for line in path.read_text().splitlines():
+        try:
+            rec = json.loads(line)
+            done[rec["key"]] = rec
+        except (json.JSONDecodeError, KeyError, TypeError):
+            continue
+    return done
+
+
+def _fold_key(args, folder: Path, entry, k, test_names, eff_dt, stitched) -> str:
+    """What a fold's result depends on: data, segmenter, settings, fold."""
+    return json.dumps(
+        {
+            "folder": str(folder.resolve()),
+            "spec": entry.spec,
+            "params": entry.params,
+            "fold": k,
+            "test": list(test_names),
+            "group_by": args.group_by,
+            "eff_dt": eff_dt,
+            "stitched_n": args.stitched_n if stitched else None,
+            "code": segmenter_code_id(entry.cls),
+        },
+        sort_keys=True,
+        default=str,
+    )
+
+
+@functools.cache
+def segmenter_code_id(cls) -> str:
+    """Hash of the library's sources and of the segmenter's own module.
+
+    A fold logged by other code is fitted again: every ``.py`` file of the
+    ``probseg`` and ``baselines`` packages, and the file of ``cls``, enter.
+    """
+    import inspect
+
+    import probseg
+
+    roots = [Path(probseg.__file__).parent, Path(__file__).resolve().parents[1] / "baselines"]
+    files = sorted(p for r in roots if r.is_dir() for p in r.rglob("*.py"))
+    own = inspect.getsourcefile(cls)
+    if own:
+        files.append(Path(own))
+    h = hashlib.sha256()
+    for path in files:
+        h.update(path.name.encode() + b"\0" + path.read_bytes())
+    return h.hexdigest()[:16]
+
+
+def run_real(args, path: str, entries, result: Result, out: Path | None = None) -> None:
+    """Leave-one-group-out cross-validation on a labelled-recordings folder.
+
+    With ``out``, every finished fold is appended to ``out/real_folds.jsonl``
+    (predictions, labels, times), and a rerun with the same data, segmenter,
+    settings and fold takes it from there instead of fitting again, so an
+    interrupted comparison resumes (``--fresh`` ignores the file).
+    """
     from probseg.cli import resample_recordings
     from probseg.recordings import load_recordings
 
@@ -675,6 +747,9 @@ def run_real(args, path: str, entries, result: Result) -> None:
             f"(margin {args.margin} s = {margins.headline} samples)"
         )
     progress = not args.no_progress
+    log = None if out is None else out / FOLDS_LOG
+    done = {} if log is None or getattr(args, "fresh", False) else _read_folds(log)
+    reused = 0
     for entry in _bar(entries, desc=f"segmenters ({name})", unit="seg", disable=not progress):
         cls = entry.cls
         stitched = bool(getattr(cls, "trains_on_stitched", False))
@@ -685,6 +760,28 @@ def run_real(args, path: str, entries, result: Result) -> None:
         for k, (train_idx, test_idx) in enumerate(
             _bar(folds, desc=f"{entry.name} folds", unit="fold", disable=not progress)
         ):
+            key = _fold_key(
+                args,
+                folder,
+                entry,
+                k,
+                [recset.recordings[i].name for i in test_idx],
+                eff_dt,
+                stitched,
+            )
+            if key in done:
+                rec = done[key]
+                for i in test_idx:
+                    pred[i] = np.asarray(rec["pred"][str(i)], dtype=np.int64)
+                    if labels is not None:
+                        labels[i] = rec["labels"][str(i)]
+                fit_times.append(rec["fit_s"])
+                if rec.get("n_primitives") is not None:
+                    n_prims.append(rec["n_primitives"])
+                predict_s += rec["predict_s"]
+                reused += 1
+                continue
+            fold_predict_s = predict_s
             train = resample_recordings(recset, train_idx)
 
             def fit(model, train=train, k=k, stitched=stitched):
@@ -723,6 +820,17 @@ def run_real(args, path: str, entries, result: Result) -> None:
             except Exception as exc:
                 info["error"] = f"fold {k}: predict: {_describe(exc)}"
                 break
+            if log is not None:
+                rec = {
+                    "key": key,
+                    "pred": {str(i): np.asarray(pred[i]).tolist() for i in test_idx},
+                    "labels": {str(i): labels[i] for i in test_idx} if labels else None,
+                    "fit_s": finfo["fit_s"],
+                    "n_primitives": finfo.get("n_primitives"),
+                    "predict_s": predict_s - fold_predict_s,
+                }
+                with open(log, "a") as fh:
+                    fh.write(json.dumps(rec, default=float) + "\n")
         if "error" in info:
             info["fit_s"] = float(np.mean(fit_times)) if fit_times else ""
             result.errors.append(f"{entry.name} on {name}: {info['error']}")
@@ -734,6 +842,11 @@ def run_real(args, path: str, entries, result: Result) -> None:
         result.rows += score_rows(entry, train_set, ts, pred, labels, margins, info)
         result.add_curve(
             train_set, name, entry.name, curve_of(ts, pred, margins), margins.in_seconds
+        )
+    if reused:
+        result.notes.append(
+            f"{name}: {reused} fold(s) taken from {log} (an earlier run with the same data, "
+            "settings and code; --fresh fits them again)"
         )
 
 
@@ -986,6 +1099,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--workers", type=int, default=1, help="stitching worker processes")
     ap.add_argument("--no-progress", action="store_true", help="no progress bars")
     ap.add_argument(
+        "--fresh",
+        action="store_true",
+        help=f"--real: fit every fold again instead of taking finished ones from OUT/{FOLDS_LOG}",
+    )
+    ap.add_argument(
         "--traceback", action="store_true", help="print the traceback of a failing segmenter"
     )
     ap.add_argument(
@@ -1021,7 +1139,7 @@ def main(argv=None) -> int:
         out.mkdir(parents=True, exist_ok=True)
         if args.real:
             for p in args.real:
-                run_real(args, p, entries, result)
+                run_real(args, p, entries, result, out)
         else:
             summary = run_generated(args, entries, result, out)
             if summary:

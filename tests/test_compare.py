@@ -314,3 +314,40 @@ def test_default_segmenters_leave_out_slow_ones(monkeypatch):
         assert not getattr(base.segmenter_class(n), "slow", False)
     assert compare.resolve_segmenters("ruptures,zvc") == ["kernelcpd", "pelt", "zvc"]
     assert compare.resolve_segmenters("zvc,zvc") == ["zvc"]
+
+
+def test_compare_real_resumes_finished_folds(tmp_path, toy_library, spy_module, monkeypatch):
+    monkeypatch.syspath_prepend(str(spy_module))
+    folder = make_recordings(toy_library, tmp_path / "recs")
+    log = tmp_path / "spy.log"
+    out = tmp_path / "res"
+    args = ["--real", str(folder), "--out", str(out), "--no-progress"]
+    args += ["--segmenters", "zvc,compare_spies:Spy"]
+    args += ["--param", f"compare_spies:Spy.log={json.dumps(str(log))}"]
+
+    def fits():
+        return len(log.read_text().splitlines()) if log.exists() else 0
+
+    assert compare.main(args) == 0
+    first = read_rows(out / "compare.csv")
+    assert fits() == 3
+    folds = (out / compare.FOLDS_LOG).read_text().splitlines()
+    assert len(folds) == 2 * 3  # two segmenters, three folds
+    # a rerun fits nothing and reports the same rows
+    assert compare.main(args) == 0
+    assert fits() == 3
+    again = read_rows(out / "compare.csv")
+    drop = ("fit_s", "predict_s_per_traj")
+    assert [{k: v for k, v in r.items() if k not in drop} for r in again] == [
+        {k: v for k, v in r.items() if k not in drop} for r in first
+    ]
+    assert "6 fold(s) taken from" in (out / "compare.md").read_text()
+    # a line cut by an interruption is skipped: that fold is fitted again
+    (out / compare.FOLDS_LOG).write_text("\n".join(folds[:-1]) + "\n" + folds[-1][:20])
+    assert compare.main(args) == 0
+    assert fits() == 4
+    # other settings are other folds; --fresh fits everything again
+    assert compare.main(args + ["--param", "compare_spies:Spy.n_segments=2"]) == 0
+    assert fits() == 7
+    assert compare.main(args + ["--fresh"]) == 0
+    assert fits() == 10
