@@ -1063,3 +1063,21 @@ def test_transfer_benchmark_ensemble_rows(tmp_path, recset):
         "| mix3 | ensemble | mean of all+template+smooth+periodic + all+template+smooth + all |"
         in md
     )
+
+
+def test_ensemble_members_in_processes_give_the_same_model(recset):
+    from probseg.segmenters.neural import NeuralSegmenter
+
+    opts = "stats,rest,decode"
+    x = recset.recordings[3].data
+    one = NeuralSegmenter(transfer=opts, ensemble=2, **TINY).fit_recordings(recset, [0, 1, 2])
+    two = NeuralSegmenter(transfer=opts, ensemble=2, n_jobs=2, **TINY)
+    two.fit_recordings(recset, [0, 1, 2])
+    assert two.members_[0].threads == 1 and two.members_[0].n_jobs == 1
+    np.testing.assert_array_equal(
+        two.predict_proba([x], dt=DT)[0], one.predict_proba([x], dt=DT)[0]
+    )
+    np.testing.assert_array_equal(two.predict([x], dt=DT)[0], one.predict([x], dt=DT)[0])
+    assert two.threshold_ == one.threshold_ and two.val_f_ == one.val_f_
+    with pytest.raises(ValueError, match="n_jobs must be a positive integer"):
+        NeuralSegmenter(n_jobs=0, **TINY).fit_recordings(recset, [0, 1, 2])

@@ -304,6 +304,19 @@ def _mix_outputs(outs: list[np.ndarray]) -> np.ndarray:
     return np.vstack(rows)
 
 
+def _fit_member(job, in_process: bool = False):
+    """Fit one ensemble member; in a worker process, return its state to rebuild it."""
+    cls, params, how, data, split_seed = job
+    c = cls(**params)
+    if split_seed is not None:
+        c._split_seed = split_seed
+    getattr(c, how)(*data)
+    if in_process:
+        return c
+    js, arrays = c._get_state()
+    return js, arrays, c._val_split
+
+
 def _smoothed_targets(n: int, bounds: np.ndarray, sigma: float) -> np.ndarray:
     y = np.zeros(n, dtype=np.float32)
     if len(bounds) == 0:
@@ -629,6 +642,10 @@ class NeuralSegmenter(Segmenter):
         observation per half receptive field), 0.02 for the BiGRU. Default
         1: on the grating recordings the duration prior then overrules a
         label head that is right (``benchmarks.transfer``).
+    n_jobs : int
+        Processes that train ensemble members side by side (one torch
+        thread each unless ``threads`` is set). With ``threads=1`` the
+        result does not depend on it.
     signals : {"components", "norm"}
         How the columns after x y z enter the features (see
         :func:`features`): each column on its own, or the norm of each
@@ -688,6 +705,7 @@ class NeuralSegmenter(Segmenter):
         decode_scale: float | None = 1.0,
         ensemble: int | list = 1,
         signals: str = "components",
+        n_jobs: int = 1,
     ) -> None:
         self.arch = arch
         self.width = width
@@ -718,6 +736,7 @@ class NeuralSegmenter(Segmenter):
         self.decode_scale = decode_scale
         self.ensemble = ensemble
         self.signals = signals
+        self.n_jobs = n_jobs
 
     @classmethod
     def _get_test_params(cls) -> dict:
@@ -770,7 +789,7 @@ class NeuralSegmenter(Segmenter):
             np.isfinite(self.decode_scale) and self.decode_scale > 0
         ):
             raise ValueError(f"decode_scale must be > 0 or None; got {self.decode_scale!r}")
-        for name in ("stitched_n", "finetune_epochs"):
+        for name in ("stitched_n", "finetune_epochs", "n_jobs"):
             v = getattr(self, name)
             if int(v) != v or v < 1:
                 raise ValueError(f"{name} must be a positive integer; got {v!r}")
@@ -821,19 +840,32 @@ class NeuralSegmenter(Segmenter):
             out.append({"seed": self.seed + m, **d})
         return out
 
-    def _fit_members(self, fit_one, same_split: bool) -> None:
-        """Train every ensemble member with ``fit_one(member)``; adopt member 0's state."""
-        members = []
-        specs = self._member_specs()
-        for m, spec in enumerate(specs):
-            params = {**self.get_params(), "ensemble": 1, **spec}
+    def _fit_members(self, how: str, data: tuple, same_split: bool) -> None:
+        """Train every ensemble member (``how``: ``"fit"`` or ``"fit_recordings"`` on
+        ``data``), in ``n_jobs`` processes; adopt member 0's state."""
+        jobs = []
+        for m, spec in enumerate(self._member_specs()):
+            params = {**self.get_params(), "ensemble": 1, "n_jobs": 1, **spec}
             if self.checkpoint:
                 params["checkpoint"] = f"{self.checkpoint}.member{m}"
-            c = type(self)(**params)
-            if same_split:
-                c._split_seed = self.seed
-            fit_one(c)
-            members.append(c)
+            if int(self.n_jobs) > 1 and params["threads"] is None:
+                params["threads"] = 1  # one core per member process
+            jobs.append((type(self), params, how, data, self.seed if same_split else None))
+        if int(self.n_jobs) == 1:
+            members = [_fit_member(job, in_process=True) for job in jobs]
+        else:
+            import multiprocessing as mp
+            from concurrent.futures import ProcessPoolExecutor
+
+            workers = min(int(self.n_jobs), len(jobs))
+            with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as ex:
+                states = list(ex.map(_fit_member, jobs))
+            members = []
+            for (cls, params, *_), (js, arrays, val_split) in zip(jobs, states, strict=True):
+                c = cls(**{**params, "threads": self.threads})  # predicts in this process
+                c._set_state(js, arrays)
+                c._val_split = val_split
+                members.append(c)
         head = members[0]
         for m, c in enumerate(members[1:], start=1):
             if c.classes_ != head.classes_:
@@ -931,7 +963,7 @@ class NeuralSegmenter(Segmenter):
     def _fit(self, X, boundaries, labels, dt) -> None:
         self._validate()
         if len(self._member_specs()) > 1:
-            self._fit_members(lambda c: c.fit(X, boundaries, labels, dt), same_split=True)
+            self._fit_members("fit", (X, boundaries, labels, dt), same_split=True)
             return
         self.members_ = []
         torch, device = self._torch()
@@ -1151,10 +1183,7 @@ class NeuralSegmenter(Segmenter):
                     f"({recordings.dof_names})"
                 )
         if len(self._member_specs()) > 1:
-            self._fit_members(
-                lambda c: c.fit_recordings(recordings, idx, dt=dt, n_stitched=n_stitched),
-                same_split=False,
-            )
+            self._fit_members("fit_recordings", (recordings, idx, dt, n_stitched), same_split=False)
             self.synthetic_val_f_ = self.val_f_
             # the members agree on decode and calibrate (checked in _validate)
             head = set(parse_transfer(self._member_specs()[0].get("transfer", self.transfer)))
