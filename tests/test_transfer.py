@@ -1081,3 +1081,16 @@ def test_ensemble_members_in_processes_give_the_same_model(recset):
     assert two.threshold_ == one.threshold_ and two.val_f_ == one.val_f_
     with pytest.raises(ValueError, match="n_jobs must be a positive integer"):
         NeuralSegmenter(n_jobs=0, **TINY).fit_recordings(recset, [0, 1, 2])
+
+
+def test_ensemble_speed_benchmark_reports_the_same_model(tmp_path, recset, capsys):
+    from benchmarks import ensemble_speed
+    from probseg.recordings import save_recordings
+
+    folder = tmp_path / "recs"
+    save_recordings(folder, list(recset.recordings[:3]), dt=DT, dof_names=["x", "y", "z"])
+    args = ["--real", str(folder), "--members", "2", "--stitched-n", "6", "--epochs", "1"]
+    assert ensemble_speed.main(args) == 0
+    out = capsys.readouterr().out
+    assert "n_jobs=1: fit" in out and "n_jobs=2: fit" in out
+    assert out.count("same boundaries: True, same probabilities: True") == 2
