@@ -18,8 +18,8 @@ the augmentations that cover what the library cannot:
     jittered per segment, instead of independent log-normal durations per
     label: durations keep their correlations and their place in the task (a
     label that is long as the first phase and a few samples long as the last
-    keeps both). With ``smooth`` a segment too short for its ProMP is a hold
-    (without, it is drawn at the ProMP's shortest length).
+    keeps both). A segment too short for its ProMP (a last phase of a few
+    samples) is a hold of its own length at the previous segment's end.
 ``smooth``
     (with ``stats``) every primitive but the first is conditioned on the
     velocity at which the previous one ended, besides the junction
@@ -605,10 +605,11 @@ def stitch_like(
                     model, lib, [lib.index(s) for s in q], durs, plan_rng, position_columns
                 )
             else:
-                # a hold (negative, ``template``) needs ``smooth``; here it is the
-                # shortest sample of its ProMP
-                durs = [max(int(d), lib.n_basis_of(lab), 2) for d, lab in zip(durs, q, strict=True)]
-                x, b = _sample_task(model, lib, [lib.index(s) for s in q], durs, plan_rng)
+                x, b = _with_holds(
+                    lambda sq, du: _sample_task(model, lib, sq, du, plan_rng),
+                    [lib.index(s) for s in q],
+                    durs,
+                )
             X.append(x)
             B.append(b)
             L.append(list(q))
@@ -687,6 +688,32 @@ def _template_durations(templates, durations, lib, rng) -> tuple[list[str], list
         d = d0 * np.exp(tempo + sig * rng.standard_normal())
         out.append(max(int(round(d)), lib.n_basis_of(lab), 2))
     return list(q), out
+
+
+def _with_holds(sample, seq: list[int], durs: list[int]) -> tuple[np.ndarray, np.ndarray]:
+    """A task from ``sample(seq, durs)`` with every negative duration a hold.
+
+    The pieces of non-negative duration are sampled as one task; a hold of
+    ``-d`` samples then repeats the sample before it (the task's first
+    sample when it comes first), which keeps the position continuous.
+    """
+    keep = [i for i, d in enumerate(durs) if d >= 0]
+    if len(keep) == len(durs):
+        return sample(seq, durs)
+    if not keep:
+        raise ValueError("a stitched task needs at least one segment that is not a hold")
+    x, b = sample([seq[i] for i in keep], [durs[i] for i in keep])
+    edges = np.concatenate([[0], b, [len(x)]]).astype(np.int64)
+    pieces, j = [], 0
+    for d in durs:
+        if d >= 0:
+            pieces.append(x[edges[j] : edges[j + 1]])
+            j += 1
+        else:
+            base = pieces[-1][-1] if pieces else x[0]
+            pieces.append(np.repeat(base[None], -int(d), axis=0))
+    bounds = np.cumsum([len(p) for p in pieces])[:-1].astype(np.int64)
+    return np.concatenate(pieces, axis=0), bounds
 
 
 def _sample_task(model, lib, seq: list[int], durs: list[int], rng):

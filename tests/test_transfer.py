@@ -258,16 +258,44 @@ def test_template_durations_follow_one_training_recording(recset, monkeypatch):
     assert c > 0.2
 
 
-def test_template_renders_a_phase_too_short_for_its_promp_as_a_hold():
+@pytest.mark.parametrize("opts", ["stats,template,smooth", "stats,template"])
+def test_template_renders_a_phase_too_short_for_its_promp_as_a_hold(opts):
     rng = np.random.default_rng(12)
     recs = [_recording(i, rng, extra_label="reach", tail=6) for i in range(3)]
     rs = RecordingSet(recs, DT, "cartesian", ["x", "y", "z"])
-    out = stitch_like(rs, n_tasks=6, seed=1, options="stats,template,smooth", n_basis=12)
+    out = stitch_like(rs, n_tasks=6, seed=1, options=opts, n_basis=12)
     for x, b, lab in zip(out.X, out.boundaries, out.labels, strict=True):
-        assert lab == ["reach", "wipe", "retract", "reach"]
+        assert lab == ["reach", "wipe", "retract", "reach"] and len(b) == 3
         tail = x[b[-1] :]
         assert len(tail) < 12  # as short as in the recordings, not stretched to a ProMP
         assert np.abs(tail - tail[0]).max() < 1e-12  # a hold
+        # at the end of the retract, without a jump
+        step = np.linalg.norm(np.diff(x, axis=0), axis=1)
+        assert np.linalg.norm(tail[0] - x[b[-1] - 1]) <= 2 * np.median(step) + 1e-12
+
+
+def test_holds_are_inserted_where_their_segments_are():
+    from probseg.transfer import _with_holds
+
+    def sample(seq, durs):  # one ramp per segment, value = segment label
+        x = np.concatenate(
+            [
+                np.full((d, 1), float(k)) + np.arange(d)[:, None]
+                for k, d in zip(seq, durs, strict=True)
+            ]
+        )
+        return x, np.cumsum(durs)[:-1]
+
+    x, b = _with_holds(sample, [3, 5, 7, 9], [-2, 4, -3, 5])
+    np.testing.assert_array_equal(b, [2, 6, 9])
+    assert x[:2, 0].tolist() == [5.0, 5.0]  # a first hold takes the task's first sample
+    assert x[2:6, 0].tolist() == [5.0, 6.0, 7.0, 8.0]
+    assert x[6:9, 0].tolist() == [8.0, 8.0, 8.0]  # the last sample before it
+    assert x[9:, 0].tolist() == [9.0, 10.0, 11.0, 12.0, 13.0]
+    same = _with_holds(sample, [1, 2], [3, 4])
+    np.testing.assert_array_equal(same[1], [3])
+    with pytest.raises(ValueError, match="not a hold"):
+        _with_holds(sample, [1, 2], [-3, -4])
 
 
 def test_moving_durations_leave_out_the_rests(recset):
