@@ -708,8 +708,7 @@ def run_real(args, path: str, entries, result: Result, out: Path | None = None) 
     settings and fold takes it from there instead of fitting again, so an
     interrupted comparison resumes (``--fresh`` ignores the file).
     """
-    from probseg.cli import resample_recordings
-    from probseg.recordings import load_recordings
+    from probseg.recordings import load_recordings, resample_recordings
 
     folder = Path(path)
     if not folder.exists():

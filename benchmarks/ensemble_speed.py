@@ -28,8 +28,7 @@ import numpy as np  # noqa: E402
 
 
 def main(argv=None) -> int:
-    from probseg.cli import resample_recordings
-    from probseg.recordings import load_recordings
+    from probseg.recordings import load_recordings, resample_recordings
     from probseg.segmenters.neural import NeuralSegmenter
 
     ap = argparse.ArgumentParser(prog="python -m benchmarks.ensemble_speed", description=__doc__)

@@ -130,7 +130,7 @@ def _scores(truth, pred, margins, dts):
 def run_fold(
     variant, folder, recset, fold, train_idx, test_idx, margins, params, seed, synthetic=True
 ):
-    from probseg.cli import resample_recordings
+    from probseg.recordings import resample_recordings
     from probseg.segmenters.neural import POSITION_COLUMNS, NeuralSegmenter
     from probseg.transfer import parse_transfer, stitch_like
 

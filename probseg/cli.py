@@ -45,6 +45,8 @@ import sys
 import time
 from pathlib import Path
 
+from .recordings import resample_recordings  # noqa: F401 - public here before
+
 
 def _add_generate(sub) -> None:
     p = sub.add_parser("generate", help="stitch tasks from a primitive library")
@@ -122,57 +124,6 @@ def parse_settings(items) -> dict:
         except json.JSONDecodeError:
             out[key.strip()] = raw
     return out
-
-
-def resample_recordings(recset, indices=None):
-    """Recordings (``indices``, default all) at the folder's ``dt``.
-
-    A recording with its own ``dt`` in ``meta.json`` is resampled linearly to
-    the folder's rate and its segment ends mapped to the nearest sample (a
-    segment that vanishes is dropped). Data without ``dt`` are returned as
-    they are.
-
-    Returns
-    -------
-    RecordingSet
-        Every recording at ``recset.dt``.
-    """
-    import math
-
-    from .recordings import Recording, RecordingSet
-    from .segmenters.base import resample
-
-    idx = range(len(recset)) if indices is None else [int(i) for i in indices]
-    recs = []
-    for i in idx:
-        r = recset.recordings[i]
-        dt_r = recset.dt_of(r)
-        if recset.dt is None or dt_r is None or math.isclose(dt_r, recset.dt, rel_tol=1e-9):
-            recs.append(Recording(r.name, r.data, r.segments, None, r.group))
-            continue
-        data = resample(r.data, dt_r, recset.dt)
-        t = len(data)
-        edges, labels = [0], []
-        for _s, end, lab in r.segments:
-            e = min(t, int(round(end * dt_r / recset.dt)))
-            if e > edges[-1]:
-                edges.append(e)
-                labels.append(lab)
-        if edges[-1] != t:
-            edges[-1] = t
-        segments = [(edges[k], edges[k + 1], labels[k]) for k in range(len(labels))]
-        recs.append(Recording(r.name, data, segments, None, r.group))
-    return RecordingSet(
-        recs,
-        recset.dt,
-        recset.space,
-        recset.dof_names,
-        recset.robot,
-        recset.source,
-        recset.licence,
-        recset.path,
-        recset.extra,
-    )
 
 
 def _load_training_data(path: str, view: str | None):

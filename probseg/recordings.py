@@ -58,6 +58,7 @@ __all__ = [
     "read_segments",
     "write_segments",
     "segments_from_boundaries",
+    "resample_recordings",
 ]
 
 META_FILE = "meta.json"
@@ -891,3 +892,51 @@ def save_recordings(
     with _atomic_writer(folder / META_FILE) as fh:
         fh.write(text.encode("utf-8"))
     return folder
+
+
+def resample_recordings(recset, indices=None):
+    """Recordings (``indices``, default all) at the folder's ``dt``.
+
+    A recording with its own ``dt`` in ``meta.json`` is resampled linearly to
+    the folder's rate and its segment ends mapped to the nearest sample (a
+    segment that vanishes is dropped). Data without ``dt`` are returned as
+    they are.
+
+    Returns
+    -------
+    RecordingSet
+        Every recording at ``recset.dt``.
+    """
+    from .segmenters.base import resample
+
+    idx = range(len(recset)) if indices is None else [int(i) for i in indices]
+    recs = []
+    for i in idx:
+        r = recset.recordings[i]
+        dt_r = recset.dt_of(r)
+        if recset.dt is None or dt_r is None or math.isclose(dt_r, recset.dt, rel_tol=1e-9):
+            recs.append(Recording(r.name, r.data, r.segments, None, r.group))
+            continue
+        data = resample(r.data, dt_r, recset.dt)
+        t = len(data)
+        edges, labels = [0], []
+        for _s, end, lab in r.segments:
+            e = min(t, int(round(end * dt_r / recset.dt)))
+            if e > edges[-1]:
+                edges.append(e)
+                labels.append(lab)
+        if edges[-1] != t:
+            edges[-1] = t
+        segments = [(edges[k], edges[k + 1], labels[k]) for k in range(len(labels))]
+        recs.append(Recording(r.name, data, segments, None, r.group))
+    return RecordingSet(
+        recs,
+        recset.dt,
+        recset.space,
+        recset.dof_names,
+        recset.robot,
+        recset.source,
+        recset.licence,
+        recset.path,
+        recset.extra,
+    )

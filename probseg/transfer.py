@@ -525,7 +525,7 @@ def stitch_like(
     Parameters
     ----------
     recordings : RecordingSet
-        All at one rate (see :func:`probseg.cli.resample_recordings`).
+        All at one rate (see :func:`probseg.recordings.resample_recordings`).
     indices : sequence of int, optional
         The training recordings (default all). Nothing else is looked at.
     n_tasks : int

@@ -367,3 +367,35 @@ def test_real_kuka_recordings():
     folds = grating.folds()
     assert len(folds) == 3 and all(t.size == 4 for _, t in folds)
     assert all(len(r.labels) == 3 for r in grating)
+
+
+def test_resample_recordings_brings_every_recording_to_the_folder_rate():
+    import probseg.cli
+    from probseg.recordings import resample_recordings
+
+    t_fast = np.arange(0, 2.0, 0.01)
+    t_slow = np.arange(0, 2.0, 0.02)
+    fast = Recording.from_boundaries(
+        "fast", np.stack([t_fast, t_fast**2, 0 * t_fast], 1), [100], ["a", "b"], group="g0"
+    )
+    slow = Recording.from_boundaries(
+        "slow",
+        np.stack([t_slow, t_slow**2, 0 * t_slow], 1),
+        [50],
+        ["a", "b"],
+        dt=0.02,
+        group="g1",
+    )
+    rs = RecordingSet([fast, slow], 0.01, "cartesian", ["x", "y", "z"])
+    out = resample_recordings(rs)
+    assert probseg.cli.resample_recordings is resample_recordings  # still importable there
+    assert [r.name for r in out] == ["fast", "slow"] and out.dt == 0.01
+    np.testing.assert_array_equal(out.recordings[0].data, fast.data)
+    got = out.recordings[1]
+    assert got.dt is None and got.group == "g1" and got.labels == ["a", "b"]
+    # linear resampling of the slow recording onto the 0.01 s grid: 99 * 2 + 1 samples
+    assert len(got.data) == 2 * (len(t_slow) - 1) + 1
+    np.testing.assert_allclose(got.data[:, 0], np.arange(len(got.data)) * 0.01, atol=1e-12)
+    assert got.boundaries.tolist() == [100]  # sample 50 at 0.02 s is sample 100 at 0.01 s
+    sub = resample_recordings(rs, [1])
+    assert [r.name for r in sub] == ["slow"]

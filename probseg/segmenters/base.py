@@ -408,7 +408,7 @@ class Segmenter(abc.ABC):
         Parameters
         ----------
         recordings : RecordingSet
-            At one rate (:func:`probseg.cli.resample_recordings`).
+            At one rate (:func:`probseg.recordings.resample_recordings`).
         indices : sequence of int, optional
             Which recordings to use (default all).
         dt : float, optional

@@ -1145,7 +1145,7 @@ class NeuralSegmenter(Segmenter):
         Parameters
         ----------
         recordings : RecordingSet
-            At one rate (``probseg.cli.resample_recordings``); Cartesian
+            At one rate (``probseg.recordings.resample_recordings``); Cartesian
             positions in the first three columns, then any extra signals
             (stitched and augmented with the positions; see
             :func:`probseg.transfer.stitch_like`, ``position_columns``).
