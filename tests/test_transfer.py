@@ -947,7 +947,7 @@ def test_ensemble_of_recordings_models_is_the_mean_of_single_models(recset, tmp_
         NeuralSegmenter.load(tmp_path / "cut.npz")
 
 
-def test_ensemble_members_may_differ_in_features_and_options(recset):
+def test_ensemble_members_may_differ_in_features_and_options(recset, tmp_path):
     from probseg.segmenters.neural import NeuralSegmenter
 
     members = [
@@ -960,7 +960,14 @@ def test_ensemble_members_may_differ_in_features_and_options(recset):
     # calibrate: the average's threshold is chosen on the recordings
     assert ens.calibrated_on_.startswith("3 labelled trajectories")
     assert ens.grammar_ is None
-    assert len(ens.predict([recset.recordings[3].data], dt=DT)) == 1
+    x = recset.recordings[3].data
+    assert len(ens.predict([x], dt=DT)) == 1
+    ens.save(tmp_path / "mixed.npz")
+    back = NeuralSegmenter.load(tmp_path / "mixed.npz")
+    assert back.ensemble == members and back.members_[0].features_ == "speed"
+    np.testing.assert_array_equal(
+        back.predict_proba([x], dt=DT)[0], ens.predict_proba([x], dt=DT)[0]
+    )
 
 
 @pytest.mark.parametrize(
