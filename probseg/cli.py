@@ -91,6 +91,13 @@ def _add_fit(sub) -> None:
         help="a setting of the segmenter (VALUE parsed as JSON, else a string); repeatable",
     )
     p.add_argument("--view", default=None, help="view of the data set (default: the segmenter's)")
+    p.add_argument(
+        "--stitched-n",
+        type=int,
+        default=None,
+        help="recordings folder: tasks to stitch for segmenters that train on stitched tasks "
+        "(default: the segmenter's own setting)",
+    )
 
 
 def _add_segment(sub) -> None:
@@ -127,15 +134,10 @@ def parse_settings(items) -> dict:
 
 
 def _load_training_data(path: str, view: str | None):
-    """(X, boundaries, labels, dt, description) from a data set or a recordings folder."""
+    """(X, boundaries, labels, dt, description) from a saved data set."""
     from .data import SegmentationDataset
-    from .recordings import load_recordings
 
     p = Path(path)
-    if p.is_dir():
-        rs = resample_recordings(load_recordings(p))
-        X = [r.data for r in rs.recordings]
-        return X, [r.boundaries for r in rs], [r.labels for r in rs], rs.dt, f"{len(X)} recordings"
     if not p.is_file():
         raise FileNotFoundError(f"--data {path}: no such file or folder")
     ds = SegmentationDataset.load(p)
@@ -146,13 +148,27 @@ def _load_training_data(path: str, view: str | None):
 
 
 def _cmd_fit(args) -> int:
+    from .recordings import load_recordings
     from .segmenters.base import get_segmenter
 
     params = parse_settings(args.param)
     seg = get_segmenter(args.segmenter, **params)
-    X, bounds, labels, dt, what = _load_training_data(args.data, args.view)
-    t0 = time.perf_counter()
-    seg.fit(X, bounds, labels, dt=dt)
+    if Path(args.data).is_dir():
+        # the recordings pipeline: a segmenter that trains on stitched tasks
+        # (the neural detector) stitches them from a library of the
+        # recordings' segments; the others fit on the recordings themselves
+        rs = resample_recordings(load_recordings(args.data))
+        dt, what = rs.dt, f"{len(rs)} recordings"
+        t0 = time.perf_counter()
+        seg.fit_recordings(rs, n_stitched=args.stitched_n)
+        if getattr(seg, "trains_on_stitched", False):
+            what += " (fit_recordings: trained on tasks stitched from their segments)"
+    else:
+        if args.stitched_n is not None:
+            raise ValueError("--stitched-n applies to a recordings folder, not to a data set")
+        X, bounds, labels, dt, what = _load_training_data(args.data, args.view)
+        t0 = time.perf_counter()
+        seg.fit(X, bounds, labels, dt=dt)
     seconds = time.perf_counter() - t0
     seg.save(args.out)
     print(

@@ -55,6 +55,26 @@ def test_fit_writes_a_model(data, capsys, tmp_path):
     assert Segmenter.load(tmp_path / "u.npz").dt_ == 0.01
 
 
+@pytest.mark.filterwarnings("ignore:label .* left out of the library")
+def test_fit_on_a_recordings_folder_runs_the_recordings_pipeline(data, capsys, tmp_path):
+    root, _, _ = data
+    out = tmp_path / "nn.npz"
+    args = ["fit", "--segmenter", "neural", "--data", str(root / "recs"), "--out", str(out)]
+    args += ["--stitched-n", "6", "--param", "width=8", "--param", "depth=2"]
+    args += ["--param", "epochs=1", "--param", "finetune_epochs=1", "--param", "threads=1"]
+    assert main(args) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert "fit_recordings" in info["data"]
+    seg = Segmenter.load(out)
+    # trained on stitched tasks (its synthetic validation F), decoding under the
+    # recordings' label sequences
+    assert 0.0 <= seg.synthetic_val_f_ <= 1.0 and seg.grammar_ is not None
+    assert seg.features_ == "periodic" and seg.dt_ == 0.01
+    bad = ["fit", "--segmenter", "zvc", "--data", str(root / "train.npz"), "--out", str(out)]
+    assert main(bad + ["--stitched-n", "5"]) == 2
+    assert "--stitched-n applies to a recordings folder" in capsys.readouterr().err
+
+
 def test_segment_recordings_folder_round_trip(data, tmp_path, capsys):
     root, test, model = data
     out = tmp_path / "pred"
