@@ -201,10 +201,11 @@ def test_ensemble_fit_shares_the_split_and_averages(data, fitted):
         np.concatenate(ens._own_outputs(test.trajectories(), 0.01)[0]),
         np.concatenate(fitted._own_outputs(test.trajectories(), 0.01)[0]),
     )
-    assert ens.members_[0].seed == 1 and ens.members_[0].n_dofs_ == 3
+    assert len(ens.members_) == 2 and ens.members_[0].net_ is ens.net_
+    assert ens.members_[1].seed == 1 and ens.members_[1].n_dofs_ == 3
     X = test.trajectories()
     p0 = [1 / (1 + np.exp(-o[0])) for o in fitted._own_outputs(X, 0.01)]
-    p1 = [1 / (1 + np.exp(-o[0])) for o in ens.members_[0]._own_outputs(X, 0.01)]
+    p1 = [1 / (1 + np.exp(-o[0])) for o in ens.members_[1]._own_outputs(X, 0.01)]
     for a, b, c in zip(ens._outputs(X, 0.01), p0, p1, strict=True):
         np.testing.assert_allclose(1 / (1 + np.exp(-a[0])), (b + c) / 2, rtol=1e-6, atol=1e-7)
     assert not np.allclose(p0[0], p1[0], atol=1e-3)  # two different networks

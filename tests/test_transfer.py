@@ -917,7 +917,7 @@ def test_ensemble_of_recordings_models_is_the_mean_of_single_models(recset, tmp_
     ]
     ens = NeuralSegmenter(transfer=opts, seed=4, ensemble=2, **TINY)
     ens.fit_recordings(recset, [0, 1, 2])
-    assert len(ens.members_) == 1 and ens.members_[0].seed == 5
+    assert [c.seed for c in ens.members_] == [4, 5]
     # member m is the model of seed + m, its own stitched tasks included
     want = np.mean([m.predict_proba([x], dt=DT)[0] for m in single], axis=0)
     np.testing.assert_allclose(ens.predict_proba([x], dt=DT)[0], want, rtol=1e-6, atol=1e-7)
@@ -934,7 +934,7 @@ def test_ensemble_of_recordings_models_is_the_mean_of_single_models(recset, tmp_
     path = tmp_path / "ens.npz"
     ens.save(path)
     again = NeuralSegmenter.load(path)
-    assert len(again.members_) == 1 and again.ensemble == 2
+    assert len(again.members_) == 2 and again.ensemble == 2
     np.testing.assert_array_equal(
         again.predict_proba([x], dt=DT)[0], ens.predict_proba([x], dt=DT)[0]
     )
@@ -955,8 +955,8 @@ def test_ensemble_members_may_differ_in_features_and_options(recset, tmp_path):
         {"features": "speed", "transfer": "stats,rest,augment,calibrate", "seed": 11},
     ]
     ens = NeuralSegmenter(ensemble=members, **TINY).fit_recordings(recset, [0, 1, 2])
-    assert ens.features_ == "periodic" and ens.members_[0].features_ == "speed"
-    assert ens.members_[0].seed == 11 and ens.members_[0].net_.inp.in_channels == 13
+    assert ens.features_ == "periodic" and ens.members_[1].features_ == "speed"
+    assert ens.members_[1].seed == 11 and ens.members_[1].net_.inp.in_channels == 13
     # calibrate: the average's threshold is chosen on the recordings
     assert ens.calibrated_on_.startswith("3 labelled trajectories")
     assert ens.grammar_ is None
@@ -964,7 +964,7 @@ def test_ensemble_members_may_differ_in_features_and_options(recset, tmp_path):
     assert len(ens.predict([x], dt=DT)) == 1
     ens.save(tmp_path / "mixed.npz")
     back = NeuralSegmenter.load(tmp_path / "mixed.npz")
-    assert back.ensemble == members and back.members_[0].features_ == "speed"
+    assert back.ensemble == members and back.members_[1].features_ == "speed"
     np.testing.assert_array_equal(
         back.predict_proba([x], dt=DT)[0], ens.predict_proba([x], dt=DT)[0]
     )
@@ -1108,7 +1108,7 @@ def test_ensemble_members_in_processes_give_the_same_model(recset):
     one = NeuralSegmenter(transfer=opts, ensemble=2, **TINY).fit_recordings(recset, [0, 1, 2])
     two = NeuralSegmenter(transfer=opts, ensemble=2, n_jobs=2, **TINY)
     two.fit_recordings(recset, [0, 1, 2])
-    assert two.members_[0].threads == 1 and two.members_[0].n_jobs == 1
+    assert all(c.threads == 1 and c.n_jobs == 1 for c in two.members_)
     np.testing.assert_array_equal(
         two.predict_proba([x], dt=DT)[0], one.predict_proba([x], dt=DT)[0]
     )
@@ -1129,3 +1129,25 @@ def test_ensemble_speed_benchmark_reports_the_same_model(tmp_path, recset, capsy
     out = capsys.readouterr().out
     assert "n_jobs=1: fit" in out and "n_jobs=2: fit" in out
     assert out.count("same boundaries: True, same probabilities: True") == 2
+
+
+def test_ensemble_member_zero_may_have_its_own_network_and_signals(recset_force, tmp_path):
+    from probseg.segmenters.neural import NeuralSegmenter
+
+    rs = _force_vector(recset_force, [0.0, 0.3, -1.0])
+    x = rs.recordings[3].data
+    members = [{"signals": "norm", "width": 8}, {}]
+    ens = NeuralSegmenter(ensemble=members, **TINY).fit_recordings(rs, [0, 1, 2])
+    assert ens.signals == "components"  # the ensemble's own setting; member 0 reads norms
+    assert ens.members_[0].net_.inp.in_channels == 17 and ens.members_[0].width == 8
+    assert ens.members_[1].net_.inp.in_channels == 21
+    p = ens.predict_proba([x], dt=DT)[0]
+    want = np.mean([c.predict_proba([x], dt=DT)[0] for c in ens.members_], axis=0)
+    np.testing.assert_allclose(p, want, rtol=1e-6, atol=1e-7)
+    ens.save(tmp_path / "e.npz")
+    np.testing.assert_array_equal(
+        NeuralSegmenter.load(tmp_path / "e.npz").predict_proba([x], dt=DT)[0], p
+    )
+    # a list of one member is that member's settings, not the ensemble's
+    one = NeuralSegmenter(ensemble=[{"features": "speed"}], **TINY).fit_recordings(rs, [0, 1, 2])
+    assert one.features_ == "speed" and len(one.members_) == 1

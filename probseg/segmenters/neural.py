@@ -816,6 +816,10 @@ class NeuralSegmenter(Segmenter):
                 )
             shared = key
 
+    def _is_ensemble(self) -> bool:
+        """Members to train: a list of settings (even of one), or more than one seed."""
+        return isinstance(self.ensemble, (list, tuple)) or len(self._member_specs()) > 1
+
     def _member_specs(self) -> list[dict]:
         """The overrides of every ensemble member (validated)."""
         e = self.ensemble
@@ -876,7 +880,7 @@ class NeuralSegmenter(Segmenter):
         for k, v in vars(head).items():
             if k.endswith("_") and not k.startswith("_"):
                 setattr(self, k, v)
-        self.members_ = members[1:]
+        self.members_ = members  # the outputs are theirs (member 0's settings may differ)
         # the average's decision, on member 0's validation split
         Xv, Bv = head._val_split
         probs = [1.0 / (1.0 + np.exp(-o[0])) for o in self._outputs(Xv, self.model_dt_)]
@@ -962,7 +966,7 @@ class NeuralSegmenter(Segmenter):
     # ---------------------------------------------------------------- fit
     def _fit(self, X, boundaries, labels, dt) -> None:
         self._validate()
-        if len(self._member_specs()) > 1:
+        if self._is_ensemble():
             self._fit_members("fit", (X, boundaries, labels, dt), same_split=True)
             return
         self.members_ = []
@@ -1182,7 +1186,7 @@ class NeuralSegmenter(Segmenter):
                     f"3-vectors; the recordings have {d - POSITION_COLUMNS} such columns "
                     f"({recordings.dof_names})"
                 )
-        if len(self._member_specs()) > 1:
+        if self._is_ensemble():
             self._fit_members("fit_recordings", (recordings, idx, dt, n_stitched), same_split=False)
             self.synthetic_val_f_ = self.val_f_
             # the members agree on decode and calibrate (checked in _validate)
@@ -1458,12 +1462,11 @@ class NeuralSegmenter(Segmenter):
 
     def _outputs(self, X, dt):
         """Network outputs at the model's rate; an ensemble's averaged (:func:`_mix_outputs`)."""
-        outs = self._own_outputs(X, dt)
         members = getattr(self, "members_", None) or []
         if not members:
-            return outs
-        every = [outs] + [c._own_outputs(X, dt) for c in members]
-        return [_mix_outputs([o[i] for o in every]) for i in range(len(outs))]
+            return self._own_outputs(X, dt)
+        every = [c._own_outputs(X, dt) for c in members]
+        return [_mix_outputs([o[i] for o in every]) for i in range(len(X))]
 
     def _own_outputs(self, X, dt):
         torch, device = self._torch()
@@ -1564,12 +1567,13 @@ class NeuralSegmenter(Segmenter):
         js, arrays = super()._get_state()
         js.pop("net_", None)
         members = js.pop("members_", None) or []
-        for k_, v in self.net_.state_dict().items():
-            arrays[_WEIGHTS_PREFIX + k_] = v.detach().cpu().numpy()
+        if not members:  # an ensemble's weights are its members'
+            for k_, v in self.net_.state_dict().items():
+                arrays[_WEIGHTS_PREFIX + k_] = v.detach().cpu().numpy()
         js["format_version"] = 2
         js["n_classes"] = len(self.classes_)
         js["members"] = []
-        for m, c in enumerate(members, start=1):
+        for m, c in enumerate(members):
             cjs, carr = c._get_state()
             js["members"].append({"params": c.get_params(), "state": cjs})
             arrays.update({f"{_MEMBER_PREFIX}{m}/{k_}": v for k_, v in carr.items()})
@@ -1586,7 +1590,7 @@ class NeuralSegmenter(Segmenter):
         members = js.pop("members", [])
         own = {k: v for k, v in arrays.items() if not k.startswith(_MEMBER_PREFIX)}
         self.members_ = []
-        for m, spec in enumerate(members, start=1):
+        for m, spec in enumerate(members):
             head = f"{_MEMBER_PREFIX}{m}/"
             try:
                 c = type(self)(**spec["params"])
@@ -1604,6 +1608,9 @@ class NeuralSegmenter(Segmenter):
         n_classes = js.pop("n_classes")
         js.pop("format_version")
         super()._set_state(js, rest)
+        if self.members_:
+            self.net_ = self.members_[0].net_
+            return
         net = _build_net(
             self.arch,
             n_features(self._feature_kind(), int(self.n_dofs_) - POSITION_COLUMNS, self.signals),
