@@ -210,3 +210,24 @@ def test_ensemble_fit_shares_the_split_and_averages(data, fitted):
         np.testing.assert_allclose(1 / (1 + np.exp(-a[0])), (b + c) / 2, rtol=1e-6, atol=1e-7)
     assert not np.allclose(p0[0], p1[0], atol=1e-3)  # two different networks
     assert f_score(test.boundaries, ens.predict(test), margin_s=0.1, dt=0.01).f >= 0.9
+
+
+def test_a_file_of_format_1_still_loads(tmp_path, data, fitted):
+    """Files written before ensembles (format 1, no member list) load as single models."""
+    from probseg._io import load_npz, save_npz
+    from probseg.segmenters.base import FORMAT, SCHEMA_VERSION
+
+    fitted.save(tmp_path / "now.npz")
+    arrays, meta = load_npz(tmp_path / "now.npz", FORMAT, SCHEMA_VERSION)
+    assert meta["state"]["format_version"] == 2 and meta["state"]["members"] == []
+    meta["state"]["format_version"] = 1
+    del meta["state"]["members"]
+    save_npz(tmp_path / "old.npz", arrays, meta)
+    old = Segmenter.load(tmp_path / "old.npz")
+    assert old.members_ == []
+    for a, b in zip(old.predict(data[1]), fitted.predict(data[1]), strict=True):
+        np.testing.assert_array_equal(a, b)
+    meta["state"]["format_version"] = 7
+    save_npz(tmp_path / "future.npz", arrays, meta)
+    with pytest.raises(ValueError, match="format 7; expected 1 or 2"):
+        Segmenter.load(tmp_path / "future.npz")
