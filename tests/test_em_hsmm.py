@@ -420,3 +420,28 @@ def test_scaling_benchmark_runs_at_a_tiny_size(capsys):
     assert em_scaling.main(["--sizes", "3,5", "--n-test", "2", "--tiny", "--jobs", "1"]) == 0
     out = capsys.readouterr().out
     assert "fit time grows as n^" in out and "zvc_F" in out
+
+
+def test_candidate_columns_take_the_cuts_from_the_positions(pause_data):
+
+    rng = np.random.default_rng(3)
+    X = pause_data[0].trajectories("cartesian")[:6]
+    noisy = [np.hstack([x, 0.05 * rng.standard_normal((len(x), 1))]) for x in X]
+    kw = dict(init_primitives=12, init_trajectories=6, n_iter=4, tol=1e-2, max_moves=2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        seg = EMHSMMSegmenter(candidate_columns=3, **kw).fit(noisy, dt=DT)
+    # the lattice's nodes are the cut candidates of the positions alone
+    lat = seg._lattice(noisy, 1, 10**6)
+    lat_pos = seg._lattice(X, 1, 10**6)
+    assert [n.tolist() for n in lat.nodes] == [n.tolist() for n in lat_pos.nodes]
+    # while with every column the noise moves them
+    every = EMHSMMSegmenter(**kw).set_params()
+    every.spacing_, every.smooth_ = seg.spacing_, seg.smooth_
+    lat_all = every._lattice(noisy, 1, 10**6)
+    assert [n.tolist() for n in lat_all.nodes] != [n.tolist() for n in lat.nodes]
+    assert seg.n_dofs_ == 4 and seg.mu_.shape[1] == 4 * seg.n_basis_  # the ProMPs model all 4
+    with pytest.raises(ValueError, match="candidate_columns=5 but the trajectories have 4"):
+        EMHSMMSegmenter(candidate_columns=5, **kw).fit(noisy, dt=DT)
+    with pytest.raises(ValueError, match="candidate_columns must be an integer"):
+        EMHSMMSegmenter(candidate_columns=0, **kw).fit(noisy, dt=DT)

@@ -70,6 +70,11 @@ class EMHSMMSegmenter(Segmenter):
         Cap on the candidates per trajectory.
     crossings : bool
         Add the zero-velocity crossings of single DoFs to the candidates.
+    candidate_columns : int, optional
+        Only the first this many columns give the candidates (their speed
+        and crossings), e.g. 3 for Cartesian positions followed by a measured
+        force, whose noise would otherwise set the speed minima; the ProMPs
+        still model every column. None: all columns.
     transitions : bool
         Learn a transition matrix (HSMM); False: every segment draws its
         primitive from one categorical distribution.
@@ -171,6 +176,7 @@ class EMHSMMSegmenter(Segmenter):
         smooth_samples: float | None = None,
         max_candidates: int = 40,
         crossings: bool = False,
+        candidate_columns: int | None = None,
         transitions: bool = True,
         n_iter: int = 100,
         tol: float = 1e-5,
@@ -203,6 +209,7 @@ class EMHSMMSegmenter(Segmenter):
         self.smooth_samples = smooth_samples
         self.max_candidates = max_candidates
         self.crossings = crossings
+        self.candidate_columns = candidate_columns
         self.transitions = transitions
         self.n_iter = n_iter
         self.tol = tol
@@ -261,6 +268,8 @@ class EMHSMMSegmenter(Segmenter):
             positive_int(name, 0)
         positive_int("n_restarts")
         positive_int("n_jobs")
+        if self.candidate_columns is not None:
+            positive_int("candidate_columns")
         self._basis_grid()
         for name in ("candidate_threshold", "tol", "noise_floor", "cov_prior_scale"):
             v = getattr(self, name)
@@ -337,9 +346,14 @@ class EMHSMMSegmenter(Segmenter):
         return self
 
     def _lattice(self, X, min_dur: int, max_dur: int) -> Lattice:
+        c = self.candidate_columns
+        if c is not None and c > X[0].shape[1]:
+            raise ValueError(
+                f"candidate_columns={c} but the trajectories have {X[0].shape[1]} columns"
+            )
         cuts = [
             candidate_cuts(
-                x,
+                x if c is None else x[:, :c],
                 float(self.candidate_threshold),
                 int(self.spacing_),
                 float(self.smooth_),
