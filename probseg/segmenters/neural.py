@@ -304,6 +304,11 @@ def _mix_outputs(outs: list[np.ndarray]) -> np.ndarray:
     return np.vstack(rows)
 
 
+def _boundary_proba(o: np.ndarray) -> np.ndarray:
+    """Boundary probability per step from network outputs (row 0: the logit)."""
+    return 1.0 / (1.0 + np.exp(-o[0]))
+
+
 def _fit_member(job, in_process: bool = False):
     """Fit one ensemble member; in a worker process, return its state to rebuild it."""
     cls, params, how, data, split_seed = job
@@ -883,9 +888,8 @@ class NeuralSegmenter(Segmenter):
         self.members_ = members  # the outputs are theirs (member 0's settings may differ)
         # the average's decision, on member 0's validation split
         Xv, Bv = head._val_split
-        probs = [1.0 / (1.0 + np.exp(-o[0])) for o in self._outputs(Xv, self.model_dt_)]
-        self.threshold_, self.min_distance_, self.val_f_ = self._tune_decision(
-            probs, Bv, self.margin_samples_
+        self.threshold_, self.min_distance_, self.val_f_ = self._decision_for(
+            Xv, self.model_dt_, Bv
         )
         self.calibrated_on_ = "validation split of member 0's training data"
 
@@ -1307,9 +1311,8 @@ class NeuralSegmenter(Segmenter):
                 for b, x in zip(bounds, Xc, strict=True)
             ]
         _, Bm = self._model_bounds(Xc, bounds, dt_used)
-        probs = [1.0 / (1.0 + np.exp(-o[0])) for o in self._outputs(Xc, dt_used)]
-        self.threshold_, self.min_distance_, self.calibration_f_ = self._tune_decision(
-            probs, Bm, self.margin_samples_
+        self.threshold_, self.min_distance_, self.calibration_f_ = self._decision_for(
+            Xc, dt_used, Bm
         )
         self.calibrated_on_ = f"{len(Xc)} labelled trajectories (calibrate)"
         return self
@@ -1429,13 +1432,18 @@ class NeuralSegmenter(Segmenter):
         return outs
 
     def _proba_feats(self, net, feats, torch, device):
-        return [1.0 / (1.0 + np.exp(-o[0])) for o in self._forward_feats(net, feats, torch, device)]
+        return [_boundary_proba(o) for o in self._forward_feats(net, feats, torch, device)]
 
     def _val_f(self, net, feats, bounds, margin, torch, device) -> float:
         net.eval()
         probs = self._proba_feats(net, feats, torch, device)
         pred = [peaks_to_boundaries(p, 0.5, max(1, margin)) for p in probs]
         return float(f_score(bounds, pred, margin=margin).f)
+
+    def _decision_for(self, X, dt, bounds):
+        """Threshold, minimum distance and F of the (averaged) outputs on labelled ``X``."""
+        probs = [_boundary_proba(o) for o in self._outputs(X, dt)]
+        return self._tune_decision(probs, bounds, self.margin_samples_)
 
     @staticmethod
     def _tune_decision(probs, bounds, margin):
@@ -1485,7 +1493,7 @@ class NeuralSegmenter(Segmenter):
         r = self._scale_back(X, dt)
         res = []
         for o, x in zip(outs, X, strict=True):
-            p = 1.0 / (1.0 + np.exp(-o[0]))
+            p = _boundary_proba(o)
             if r != 1.0:
                 p = np.interp(np.arange(len(x)) * r, np.arange(len(p)), p)
             res.append(p)
@@ -1497,7 +1505,7 @@ class NeuralSegmenter(Segmenter):
         res = []
         grammar = getattr(self, "grammar_", None)
         for o, x in zip(outs, X, strict=True):
-            p = 1.0 / (1.0 + np.exp(-o[0]))
+            p = _boundary_proba(o)
             if grammar:
                 b = self._decode(o, grammar)
             else:
