@@ -35,7 +35,6 @@ __all__ = [
     "float_samples",
     "grid_candidates",
     "grid_search",
-    "median_segment_length",
     "subsample",
     "tuning_margin",
 ]
@@ -139,15 +138,6 @@ def float_samples(seconds, samples, dt, name: str) -> float:
             f"{name} must be >= 0; got {name}_s={seconds!r}, {name}_samples={samples!r}"
         )
     return value
-
-
-def median_segment_length(X: Sequence[np.ndarray], boundaries) -> float:
-    """Median length in samples of all training segments (first and last included)."""
-    lengths = []
-    for x, b in zip(X, boundaries, strict=True):
-        edges = np.concatenate([[0], np.asarray(b, dtype=np.int64), [len(x)]])
-        lengths.append(np.diff(edges))
-    return float(np.median(np.concatenate(lengths)))
 
 
 def grid_search(

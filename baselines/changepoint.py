@@ -79,6 +79,7 @@ from ruptures.exceptions import BadSegmentationParameters, NotEnoughPoints
 from scipy.ndimage import gaussian_filter1d
 
 from probseg.segmenters.base import Segmenter
+from probseg.signal import velocity
 
 from ._tuning import float_samples, grid_search, tuning_margin
 
@@ -133,10 +134,7 @@ def trajectory_features(
         raise ValueError(f"features must be one of {FEATURES} or 'auto'; got {kind!r}")
     if kind == "pos":
         return _standardise(x)
-    if sigma > 0:
-        v = gaussian_filter1d(x, sigma, axis=0, order=1, mode="nearest")
-    else:
-        v = np.gradient(x, axis=0) if len(x) > 1 else np.zeros_like(x)
+    v = velocity(x, sigma)
     if kind == "vel":
         return _standardise(v)
     if kind == "pos+vel":

@@ -69,8 +69,9 @@ import warnings
 import numpy as np
 
 from probseg.segmenters.base import Segmenter
+from probseg.signal import median_segment_length
 
-from ._tuning import float_samples, grid_search, median_segment_length, tuning_margin
+from ._tuning import float_samples, grid_search, tuning_margin
 from .changepoint import FEATURES, trajectory_features
 
 __all__ = ["ClaSPSegmenter", "WINDOW_FRACTION_GRID", "VALIDATION_GRID", "SIGNALS"]
@@ -316,7 +317,9 @@ class ClaSPSegmenter(Segmenter):
         )
         k = int(self.downsample)
         self.median_segment_ = (
-            None if boundaries is None else median_segment_length(X, boundaries) / k
+            None
+            if boundaries is None
+            else median_segment_length(boundaries, [len(x) for x in X]) / k
         )
         self.window_fraction_ = float(self.window_fraction) if self.window_size == "train" else None
         if self.validation == "auto":

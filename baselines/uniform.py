@@ -17,8 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from probseg.segmenters.base import Segmenter
-
-from ._tuning import median_segment_length
+from probseg.signal import median_segment_length
 
 __all__ = ["UniformSegmenter"]
 
@@ -55,7 +54,7 @@ class UniformSegmenter(Segmenter):
             if isinstance(n, bool) or int(n) != n or n < 1:
                 raise ValueError(f"n_segments must be an integer >= 1 or None; got {n!r}")
         if boundaries is not None:
-            length = median_segment_length(X, boundaries)
+            length = median_segment_length(boundaries, [len(x) for x in X])
         elif self.n_segments is not None:
             length = float(np.median([len(x) for x in X])) / int(self.n_segments)
         else:

@@ -64,11 +64,11 @@ whatever the threshold), where it is ``clip(1 - s, 0, 1)`` in speed mode and
 from __future__ import annotations
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
 
-from probseg.segmenters.base import Segmenter, peaks_to_boundaries, select_spaced
+from probseg.segmenters.base import Segmenter
+from probseg.signal import median_segment_length, peaks_to_boundaries, select_spaced, velocity
 
-from ._tuning import float_samples, grid_search, median_segment_length, tuning_margin
+from ._tuning import float_samples, grid_search, tuning_margin
 
 __all__ = ["ZeroVelocitySegmenter", "THRESHOLD_GRID", "CROSSING_GRID", "MIN_SEGMENT_GRID"]
 
@@ -95,10 +95,7 @@ class _Prepared:
     def __init__(self, x: np.ndarray, sigma: float, percentile: float):
         t = len(x)
         self.t = t
-        if sigma > 0:
-            v = gaussian_filter1d(x, sigma, axis=0, order=1, mode="nearest")
-        else:
-            v = np.gradient(x, axis=0)
+        v = velocity(x, sigma)
         speed = np.linalg.norm(v, axis=1)
         q = float(np.percentile(speed, percentile))
         if not q > 0:
@@ -285,7 +282,7 @@ class ZeroVelocitySegmenter(Segmenter):
             self.min_segment_ = self._min_segment(dt)
             return
         margin = tuning_margin(self, dt)
-        median = median_segment_length(X, boundaries)
+        median = median_segment_length(boundaries, [len(x) for x in X])
         fracs = self.min_segment_grid or MIN_SEGMENT_GRID
         mins = sorted({max(1, int(round(f * median))) for f in fracs}, reverse=True)
         modes = ["speed", "crossing"] if self.mode == "auto" else [self.mode]

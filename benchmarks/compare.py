@@ -105,6 +105,8 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from probseg.signal import median_segment_length  # noqa: E402
+
 #: headline margin in seconds (the one of the paper and of every probseg report)
 HEADLINE_MARGIN_S = 0.1
 #: further margins reported beside the headline
@@ -347,14 +349,6 @@ class TestSet:
 
     def dt_of(self, i: int):
         return self.dt[i] if isinstance(self.dt, list) else self.dt
-
-
-def median_segment_length(boundaries, lengths) -> float:
-    segs = [
-        np.diff(np.concatenate([[0], np.asarray(b, dtype=np.int64), [t]]))
-        for b, t in zip(boundaries, lengths, strict=True)
-    ]
-    return float(np.median(np.concatenate(segs)))
 
 
 @dataclass

@@ -3,7 +3,7 @@
 For each training size ``n`` (default 50, 100, 200, 400 tasks), tasks are
 stitched from the built-in sandwich library (``probseg.stitch.stitch(lib, n,
 seed=seed)``, rest regime, 14 primitives) and
-:class:`baselines.em_hsmm.EMHSMMSegmenter` is fitted on their Cartesian view
+:class:`probseg.segmenters.em_hsmm.EMHSMMSegmenter` is fitted on their Cartesian view
 without boundaries. It is then scored on held-out tasks (a different seed):
 
 * ``fit_s``: wall time of ``fit`` (one BLAS thread per process; ``--jobs``
@@ -69,10 +69,10 @@ def run(
     """Fit and score at every size; returns one dict per size."""
     from threadpoolctl import threadpool_limits
 
-    from baselines.em_hsmm import EMHSMMSegmenter
     from probseg.library import load_library
     from probseg.metrics import f_score, label_scores
     from probseg.segmenters.base import get_segmenter
+    from probseg.segmenters.em_hsmm import EMHSMMSegmenter
     from probseg.stitch import stitch
 
     lib = load_library("sandwich")

@@ -102,7 +102,7 @@ STITCH_OPTIONS = ("stats", "template", "smooth", "rest", "augment")
 
 
 def _margins(recset):
-    from benchmarks.compare import median_segment_length
+    from probseg.signal import median_segment_length
 
     if recset.dt is not None:
         return {"in_seconds": True, "values": [0.1, 0.25], "eff_dt": None}

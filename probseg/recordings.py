@@ -49,6 +49,7 @@ from probseg.data import (
     _default_labels,
     _normalise_meta,
 )
+from probseg.signal import resample
 
 __all__ = [
     "Recording",
@@ -907,8 +908,6 @@ def resample_recordings(recset, indices=None):
     RecordingSet
         Every recording at ``recset.dt``.
     """
-    from .segmenters.base import resample
-
     idx = range(len(recset)) if indices is None else [int(i) for i in indices]
     recs = []
     for i in idx:

@@ -58,6 +58,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .signal import moving_average, speed
+
 __all__ = [
     "TRANSFER_OPTIONS",
     "AugmentConfig",
@@ -110,18 +112,6 @@ def parse_transfer(text) -> tuple[str, ...]:
 
 
 # ------------------------------------------------------------------- rests
-def _speed(x: np.ndarray) -> np.ndarray:
-    v = np.gradient(x, axis=0) if len(x) > 1 else np.zeros_like(x)
-    return np.linalg.norm(v, axis=1)
-
-
-def _smooth(s: np.ndarray, w: int) -> np.ndarray:
-    if w <= 1 or len(s) < w:
-        return s
-    k = np.ones(w) / w
-    return np.convolve(np.pad(s, (w // 2, w - 1 - w // 2), mode="edge"), k, mode="valid")
-
-
 def rest_mask(
     x: np.ndarray, rel: float = 0.05, smooth: int = 9, columns: int | None = None
 ) -> np.ndarray:
@@ -131,7 +121,7 @@ def rest_mask(
     positions, when extra signals such as a force follow them); default all.
     """
     x = np.asarray(x, dtype=np.float64)
-    s = _smooth(_speed(x[:, :columns]), smooth)  # [:, :None]: every column
+    s = moving_average(speed(x, columns=columns), smooth)  # columns=None: every column
     top = np.percentile(s, 95) if len(s) else 0.0
     if top <= 0:
         return np.ones(len(s), dtype=bool)
@@ -241,7 +231,7 @@ def recording_statistics(
             # a slow drift barely moves their median absolute deviation
             m2 = mask[1:] & mask[:-1]
             resid.append(np.diff(x, axis=0)[m2])
-        p95.append(np.percentile(_speed(x[:, :position_columns]), 95))
+        p95.append(np.percentile(speed(x, columns=position_columns), 95))
     d = recs[idx[0]].data.shape[1]
     pc = d if position_columns is None else int(position_columns)
     noise, per_col = 0.0, np.zeros(d)

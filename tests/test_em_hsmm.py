@@ -1,4 +1,4 @@
-"""The EM / HSMM library learner (Lioutikov et al. 2017) of ``baselines.em_hsmm``.
+"""The EM / HSMM library learner (Lioutikov et al. 2017) of ``probseg.segmenters.em_hsmm``.
 
 Data: tasks stitched (rest regime) from a known Cartesian library of four
 primitives, each of which pauses in the middle (minimum-jerk to a via-point,
@@ -17,14 +17,14 @@ import numpy as np
 import pytest
 import torch
 
-from baselines.em_hsmm import EMHSMMSegmenter, em, search
-from baselines.em_hsmm.lattice import brute_force_log_z, build_lattice, logsumexp
-from baselines.em_hsmm.pyro_model import PyroHSMM
-from baselines.em_hsmm.scoring import SegmentStats, segment_scores
 from probseg.library import PrimitiveLibrary
 from probseg.metrics import f_score, label_scores
 from probseg.promp import ProMP
 from probseg.segmenters.base import get_segmenter
+from probseg.segmenters.em_hsmm import EMHSMMSegmenter, em, search
+from probseg.segmenters.em_hsmm.lattice import brute_force_log_z, build_lattice, logsumexp
+from probseg.segmenters.em_hsmm.pyro_model import PyroHSMM
+from probseg.segmenters.em_hsmm.scoring import SegmentStats, segment_scores
 from probseg.stitch import StitchConfig, stitch
 
 DT = 0.01

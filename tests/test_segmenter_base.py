@@ -273,7 +273,7 @@ def test_fitted_without_dt_works_in_samples():
 
 # ---------------------------------------------------------------- registry
 def test_registry_and_specs(monkeypatch):
-    monkeypatch.setattr(base, "_REGISTRY", dict(base._REGISTRY))
+    monkeypatch.setattr(base, "_REGISTRY", dict(base._registry()))
     with pytest.raises(KeyError, match="unknown segmenter 'nope'"):
         segmenter_class("nope")
     with pytest.raises(KeyError, match="cannot import module"):
@@ -304,7 +304,7 @@ def test_params():
 
 # -------------------------------------------------------------- persistence
 def test_save_load(tmp_path, monkeypatch):
-    monkeypatch.setattr(base, "_REGISTRY", dict(base._REGISTRY))
+    monkeypatch.setattr(base, "_REGISTRY", dict(base._registry()))
     seg = LevelSegmenter(step=0.5).fit([ramp(), ramp(2.0)], dt=0.01)
     path = tmp_path / "m.npz"
     seg.save(path)

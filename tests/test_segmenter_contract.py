@@ -43,7 +43,7 @@ from probseg.segmenters.base import (
 from probseg.stitch import StitchConfig, stitch
 
 RUN_SLOW = os.environ.get("PROBSEG_SLOW") == "1"
-NAMES = sorted(base._REGISTRY)
+NAMES = sorted(base._registry())
 #: segmenters exempt from the recovery threshold (they ignore the signal)
 FLOORS = {"uniform"}
 EASY_MIN_F = 0.8
@@ -54,7 +54,7 @@ N_TRAIN, N_TEST = 20, 10
 def segmenter_or_skip(name: str) -> type[Segmenter]:
     """The class registered under ``name``, or skip the test with the reason."""
     if name not in available_segmenters():
-        module = base._REGISTRY[name].split(":")[0]
+        module = base._registry()[name].split(":")[0]
         pytest.skip(f"{name}: module {module} does not exist yet")
     cls = segmenter_class(name)
     if getattr(cls, "slow", False) and not RUN_SLOW:
@@ -324,7 +324,7 @@ def test_capabilities_are_honoured(name, easy):
 @pytest.mark.parametrize("name", NAMES)
 def test_module_class_spec(name):
     cls = segmenter_or_skip(name)
-    spec = base._REGISTRY[name]
+    spec = base._registry()[name]
     assert segmenter_class(spec) is cls
     params = cls._get_test_params()
     seg = get_segmenter(spec, **params)

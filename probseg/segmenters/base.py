@@ -29,8 +29,8 @@ learned attributes as JSON, arrays as arrays; subclasses with other state
 from __future__ import annotations
 
 import abc
-import bisect
 import importlib
+import importlib.metadata
 import importlib.util
 import inspect
 from typing import Any, ClassVar
@@ -39,6 +39,7 @@ import numpy as np
 
 from .._io import load_npz, save_npz
 from .._validation import as_boundaries, as_trajectory_list, seconds_to_samples
+from ..signal import peaks_to_boundaries, resample, select_spaced
 
 __all__ = [
     "Segmenter",
@@ -61,17 +62,38 @@ class NotFittedError(ValueError):
 
 
 # --------------------------------------------------------------- registry
+#: entry-point group through which installed packages add segmenters
+#: (``[project.entry-points."probseg.segmenters"]`` in their ``pyproject.toml``;
+#: the classic detectors of ``baselines`` are registered this way)
+ENTRY_POINT_GROUP = "probseg.segmenters"
+
 # name -> "module:Class"; classes are imported on first use so that heavy
-# optional dependencies (torch, pyro, claspy) load only when needed.
+# optional dependencies (torch, pyro, claspy) load only when needed. probseg's
+# own segmenters are listed here; other packages register through the entry
+# points above or with :func:`register`.
 _REGISTRY: dict[str, str] = {
-    "uniform": "baselines.uniform:UniformSegmenter",
-    "zvc": "baselines.zvc:ZeroVelocitySegmenter",
-    "kernelcpd": "baselines.changepoint:KernelCPDSegmenter",
-    "pelt": "baselines.changepoint:PeltSegmenter",
-    "clasp": "baselines.clasp:ClaSPSegmenter",
     "neural": "probseg.segmenters.neural:NeuralSegmenter",
-    "em_hsmm": "baselines.em_hsmm:EMHSMMSegmenter",
+    "em_hsmm": "probseg.segmenters.em_hsmm:EMHSMMSegmenter",
 }
+
+#: class paths written into model files by earlier versions -> where the class lives now
+MOVED: dict[str, str] = {
+    "baselines.em_hsmm:EMHSMMSegmenter": "probseg.segmenters.em_hsmm:EMHSMMSegmenter",
+    "baselines.em_hsmm.segmenter:EMHSMMSegmenter": "probseg.segmenters.em_hsmm:EMHSMMSegmenter",
+}
+
+_entry_points_read = False
+
+
+def _registry() -> dict[str, str]:
+    """The registry, with the installed entry points read once (an explicit
+    :func:`register` or a built-in name wins over an entry point of the same name)."""
+    global _entry_points_read
+    if not _entry_points_read:
+        _entry_points_read = True
+        for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+            _REGISTRY.setdefault(ep.name, ep.value)
+    return _REGISTRY
 
 
 def register(name: str):
@@ -87,8 +109,9 @@ def register(name: str):
 def available_segmenters() -> list[str]:
     """Names of the registered segmenters whose modules can be imported."""
     out = []
-    for name in sorted(_REGISTRY):
-        module = _REGISTRY[name].split(":")[0]
+    reg = _registry()
+    for name in sorted(reg):
+        module = reg[name].split(":")[0]
         try:
             found = importlib.util.find_spec(module) is not None
         except (ImportError, ValueError):  # a missing parent package
@@ -100,10 +123,12 @@ def available_segmenters() -> list[str]:
 
 def segmenter_class(spec: str) -> type[Segmenter]:
     """Resolve a registered name or a ``module:Class`` path to a Segmenter class."""
-    path = _REGISTRY.get(spec, spec)
+    reg = _registry()
+    path = reg.get(spec, spec)
+    path = MOVED.get(path, path)
     if ":" not in path:
         raise KeyError(
-            f"unknown segmenter {spec!r}; registered: {', '.join(sorted(_REGISTRY))} "
+            f"unknown segmenter {spec!r}; registered: {', '.join(sorted(reg))} "
             "(or give module:Class)"
         )
     module, _, qual = path.partition(":")
@@ -125,7 +150,7 @@ def get_segmenter(spec: str, **params) -> Segmenter:
     return segmenter_class(spec)(**params)
 
 
-# ------------------------------------------------------------ peak picking
+# ------------------------------------------------------------ helpers
 def checked_boundaries(X, boundaries, need="boundaries must hold one array per trajectory"):
     """One validated boundary array per trajectory of ``X`` (``need`` opens the error)."""
     n = 0 if boundaries is None else len(boundaries)
@@ -135,105 +160,6 @@ def checked_boundaries(X, boundaries, need="boundaries must hold one array per t
         as_boundaries(b, len(x), f"boundaries[{i}]")
         for i, (x, b) in enumerate(zip(X, boundaries, strict=True))
     ]
-
-
-def peaks_to_boundaries(
-    proba: np.ndarray, threshold: float = 0.5, min_distance: int = 1
-) -> np.ndarray:
-    """Turn a per-step boundary probability into boundaries.
-
-    Local maxima of ``proba`` at or above ``threshold`` are candidates
-    (a plateau counts once, at its middle); they are accepted from the highest
-    down, each suppressing candidates closer than ``min_distance`` samples.
-    Indices 0 and ``T`` are never returned.
-
-    Parameters
-    ----------
-    proba : ndarray, shape (T,)
-    threshold : float
-    min_distance : int
-        Minimum distance in samples between two boundaries (>= 1).
-
-    Returns
-    -------
-    ndarray of int64, shape (n_boundaries,)
-        Sorted interior boundaries.
-    """
-    p = np.asarray(proba, dtype=np.float64).reshape(-1)
-    if int(min_distance) != min_distance or min_distance < 1:
-        raise ValueError(f"min_distance must be an integer >= 1; got {min_distance}")
-    t = len(p)
-    if t < 3:
-        return np.zeros(0, dtype=np.int64)
-    # plateau-aware local maxima: rises into and falls out of a run of equal values
-    dp = np.diff(p)
-    change = np.flatnonzero(dp != 0)
-    if len(change) == 0:
-        return np.zeros(0, dtype=np.int64)
-    # run boundaries: runs of equal values between changes
-    starts = np.concatenate([[0], change + 1])
-    ends = np.concatenate([change, [t - 1]])
-    vals = p[starts]
-    left_up = np.concatenate([[False], vals[1:] > vals[:-1]])
-    right_down = np.concatenate([vals[:-1] > vals[1:], [False]])
-    is_peak = left_up & right_down & (vals >= threshold)
-    cand = ((starts[is_peak] + ends[is_peak]) // 2).astype(np.int64)
-    cand = cand[(cand > 0) & (cand < t)]
-    if len(cand) == 0 or min_distance <= 1:
-        return np.sort(cand)
-    order = cand[np.argsort(-p[cand], kind="stable")]
-    taken: list[int] = []
-    blocked = np.zeros(t + 1, dtype=bool)
-    for c in order:
-        if blocked[c]:
-            continue
-        taken.append(int(c))
-        blocked[max(0, c - min_distance + 1) : c + min_distance] = True
-    return np.array(sorted(taken), dtype=np.int64)
-
-
-def select_spaced(
-    cand: np.ndarray, order: np.ndarray, min_distance: int, max_count: int | None = None
-) -> np.ndarray:
-    """Accept candidates in priority order, each at least ``min_distance`` from all accepted.
-
-    Parameters
-    ----------
-    cand : ndarray of int, shape (n,)
-        Candidate indices.
-    order : ndarray of int, shape (n,)
-        Positions into ``cand``, highest priority first.
-    min_distance : int
-    max_count : int, optional
-        Stop after this many accepted candidates.
-
-    Returns
-    -------
-    ndarray of int64
-        The accepted indices, sorted.
-    """
-    taken: list[int] = []
-    for i in order:
-        c = int(cand[i])
-        k = bisect.bisect_left(taken, c)
-        if k > 0 and c - taken[k - 1] < min_distance:
-            continue
-        if k < len(taken) and taken[k] - c < min_distance:
-            continue
-        taken.insert(k, c)
-        if max_count is not None and len(taken) >= max_count:
-            break
-    return np.array(taken, dtype=np.int64)
-
-
-def resample(x: np.ndarray, dt_from: float, dt_to: float) -> np.ndarray:
-    """Linear resampling of a ``(T, D)`` trajectory from one period to another."""
-    t = len(x)
-    duration = (t - 1) * dt_from
-    n = int(np.floor(duration / dt_to + 1e-9)) + 1
-    src = np.arange(t) * dt_from
-    dst = np.arange(n) * dt_to
-    return np.stack([np.interp(dst, src, x[:, j]) for j in range(x.shape[1])], axis=1)
 
 
 def _raise_if_data_set(path) -> None:
@@ -619,8 +545,9 @@ class Segmenter(abc.ABC):
             js = meta["state"]
         except KeyError as exc:
             raise ValueError(f"{path}: saved segmenter lacks {exc}") from None
+        cls_path = MOVED.get(cls_path, cls_path)
         if cls is Segmenter:
-            if cls_path not in _REGISTRY.values():
+            if cls_path not in _registry().values():
                 raise ValueError(
                     f"{path}: holds a {cls_path} which is not a registered segmenter; load it "
                     "with that class's own load()"

@@ -63,7 +63,7 @@ Statistics 6(2) (the BIC of :mod:`.search`).
 
 Usage::
 
-    from baselines.em_hsmm import EMHSMMSegmenter
+    from probseg.segmenters.em_hsmm import EMHSMMSegmenter
     seg = EMHSMMSegmenter(seed=0).fit(train)            # unsupervised
     boundaries = seg.predict(test)
     labels = seg.predict_labels(test)                   # "p0", "p1", ...

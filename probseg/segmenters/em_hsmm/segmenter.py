@@ -24,7 +24,7 @@ _NO_LIMIT = 10**9
 class EMHSMMSegmenter(Segmenter):
     """Unsupervised segmentation by learning a ProMP library with EM (after Lioutikov et al.).
 
-    The model (see :mod:`baselines.em_hsmm`): a trajectory is a sequence of
+    The model (see :mod:`probseg.segmenters.em_hsmm`): a trajectory is a sequence of
     segments; each picks a primitive (first-primitive probabilities and a
     transition matrix, a hidden semi-Markov model), a log-normal duration of
     that primitive, and its samples from the primitive's ProMP over the
@@ -40,7 +40,7 @@ class EMHSMMSegmenter(Segmenter):
     ----------
     n_primitives : int, optional
         Fixed number of primitives (EM at that ``K``). None (default): chosen
-        by the model, see :mod:`baselines.em_hsmm.search`. Restarts (and
+        by the model, see :mod:`probseg.segmenters.em_hsmm.search`. Restarts (and
         ``n_basis`` values) are compared by BIC.
     init_primitives : int
         Size of the over-complete initial library (model selection only).
@@ -517,7 +517,7 @@ class EMHSMMSegmenter(Segmenter):
         return self._lattice(Xc, int(self.min_duration_), int(self.max_duration_)), Xc
 
     def pyro_model(self):
-        """The learned model as a Pyro program (:class:`~baselines.em_hsmm.pyro_model.PyroHSMM`)."""
+        """The learned model as a Pyro program (:class:`.pyro_model.PyroHSMM`)."""
         from .pyro_model import PyroHSMM
 
         self._check_fitted()
@@ -586,7 +586,7 @@ class EMHSMMSegmenter(Segmenter):
             dof_names=names,
             dt=self.dt_,
             n_basis=b,
-            source="learned by baselines.em_hsmm.EMHSMMSegmenter",
+            source="learned by probseg.segmenters.em_hsmm.EMHSMMSegmenter",
             settings=settings,
         )
         try:

@@ -42,7 +42,7 @@ The number of primitives ``K`` is chosen by the model, not given by the user:
 With ``n_primitives`` given, steps 2-3 are skipped: k-means of the lattice
 segments into ``n_primitives`` groups initialises EM at that fixed ``K``.
 
-:class:`~baselines.em_hsmm.EMHSMMSegmenter` runs this for every restart and
+:class:`~probseg.segmenters.em_hsmm.EMHSMMSegmenter` runs this for every restart and
 every basis size of its ``n_basis`` grid, and keeps the model with the best
 BIC: the number of basis functions per primitive (its temporal resolution)
 is chosen by the same criterion as the number of primitives.

@@ -27,26 +27,10 @@ segment.
 from __future__ import annotations
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
 
-from probseg.segmenters.base import peaks_to_boundaries, select_spaced
+from probseg.signal import normalised_speed, peaks_to_boundaries, select_spaced, velocity
 
-__all__ = ["candidate_cuts", "normalised_speed"]
-
-
-def normalised_speed(x: np.ndarray, smooth: float) -> np.ndarray:
-    """Smoothed speed over its 95th percentile, shape (T,) (``inf`` if it never moves)."""
-    if smooth > 0 and len(x) > 1:
-        v = gaussian_filter1d(x, smooth, axis=0, order=1, mode="nearest")
-    elif len(x) > 1:
-        v = np.gradient(x, axis=0)
-    else:
-        return np.full(len(x), np.inf)
-    speed = np.linalg.norm(v, axis=1)
-    q = float(np.percentile(speed, 95.0))
-    if not q > 0:
-        return np.full(len(x), np.inf)
-    return speed / q
+__all__ = ["candidate_cuts"]
 
 
 def candidate_cuts(
@@ -84,10 +68,7 @@ def candidate_cuts(
         return np.zeros(0, dtype=np.int64)
     cand = peaks_to_boundaries(-s, threshold=-float(threshold), min_distance=1)
     if crossings:
-        if smooth > 0:
-            v = gaussian_filter1d(x, smooth, axis=0, order=1, mode="nearest")
-        else:
-            v = np.gradient(x, axis=0)
+        v = velocity(x, smooth)
         flips = np.flatnonzero(np.any(v[1:] * v[:-1] < 0, axis=1)) + 1
         cand = np.union1d(cand, flips)
     cand = cand[(cand >= spacing) & (cand <= t - spacing)]
