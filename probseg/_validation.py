@@ -7,6 +7,7 @@ input never turns into silently wrong output.
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Sequence
 
 import numpy as np
@@ -18,6 +19,7 @@ __all__ = [
     "check_finite",
     "seconds_to_samples",
     "as_rng",
+    "n_steps_per_trajectory",
 ]
 
 
@@ -138,3 +140,19 @@ def as_rng(seed) -> np.random.Generator:
     if isinstance(seed, np.random.Generator):
         return seed
     return np.random.default_rng(seed)
+
+
+def n_steps_per_trajectory(n_steps, n_traj: int) -> np.ndarray | None:
+    """Trajectory lengths as ``(n_traj,)`` int64: one int for all, one per trajectory, or None."""
+    if n_steps is None:
+        return None
+    if np.ndim(n_steps) == 0:
+        if isinstance(n_steps, bool | np.bool_) or not isinstance(n_steps, numbers.Integral):
+            raise ValueError(f"n_steps must be an int or one int per trajectory; got {n_steps!r}")
+        return np.full(n_traj, int(n_steps), dtype=np.int64)
+    arr = np.asarray(n_steps)
+    if arr.ndim != 1 or len(arr) != n_traj or not np.issubdtype(arr.dtype, np.integer):
+        raise ValueError(
+            f"n_steps must be an int or one int per trajectory ({n_traj}); got {n_steps!r}"
+        )
+    return arr.astype(np.int64)
