@@ -10,6 +10,19 @@ segmenters whose names, ``"p0"``, ``"p1"``, ..., are arbitrary), and
 predicted label is their true label. :func:`label_scores` gives all three over
 a data set.
 
+The adjusted Rand index (:func:`adjusted_rand_index`) is computed from the
+contingency table of the two labelings as in Hubert & Arabie (1985): with
+``n_ij`` the number of samples labelled ``i`` by one and ``j`` by the other,
+``a_i`` and ``b_j`` the row and column sums, ``n`` the number of samples and
+``C(m) = m (m - 1) / 2`` the number of pairs among ``m`` samples,
+
+``ARI = (sum_ij C(n_ij) - E) / ((A + B) / 2 - E)`` with ``A = sum_i C(a_i)``,
+``B = sum_j C(b_j)`` and the expected index ``E = A B / C(n)``.
+
+The pair counts are exact integers and the ratio is rounded once. When the
+denominator vanishes (fewer than two samples, both labelings one cluster, or
+both all singletons) the two partitions are identical and the index is 1.
+
 Every name here is also importable from :mod:`probseg.metrics`.
 """
 
@@ -19,12 +32,12 @@ import numbers
 from dataclasses import dataclass
 
 import numpy as np
-from sklearn.metrics import adjusted_rand_score
 
 from probseg._validation import as_boundaries, n_steps_per_trajectory
 
 __all__ = [
     "LabelScore",
+    "adjusted_rand_index",
     "frame_labels",
     "segment_label_accuracy",
     "segment_majority_accuracy",
@@ -181,9 +194,9 @@ def label_ari(true_bounds, true_labels, pred_bounds, pred_labels, n_steps) -> fl
     """Adjusted Rand index of the per-sample label sequences.
 
     Invariant to renaming the labels, so it fits unsupervised segmenters
-    whose primitive names (``"p0"``, ...) are arbitrary. Uses
-    ``sklearn.metrics.adjusted_rand_score``: 1 for identical partitions of the
-    samples (including both having one label throughout), about 0 for chance.
+    whose primitive names (``"p0"``, ...) are arbitrary. Computed by
+    :func:`adjusted_rand_index`: 1 for identical partitions of the samples
+    (including both having one label throughout), about 0 for chance.
 
     Parameters
     ----------
@@ -194,7 +207,7 @@ def label_ari(true_bounds, true_labels, pred_bounds, pred_labels, n_steps) -> fl
     float in [-0.5, 1]
     """
     t, p, _, _ = _coded(true_bounds, true_labels, pred_bounds, pred_labels, n_steps)
-    return float(adjusted_rand_score(t, p))
+    return float(adjusted_rand_index(t, p))
 
 
 def label_scores(
@@ -248,13 +261,78 @@ def label_scores(
         acc.append(np.mean(t == p))
         seg_hits.append(hits)
         seg_acc.append(hits.mean())
-        ari.append(adjusted_rand_score(t, p))
+        ari.append(adjusted_rand_index(t, p))
     t_all, p_all = np.concatenate(all_t), np.concatenate(all_p)
     return LabelScore(
         accuracy=float(np.mean(t_all == p_all)),
         segment_accuracy=float(np.concatenate(seg_hits).mean()),
-        ari=float(adjusted_rand_score(t_all, p_all)),
+        ari=float(adjusted_rand_index(t_all, p_all)),
         per_trajectory_accuracy=np.array(acc, dtype=np.float64),
         per_trajectory_segment_accuracy=np.array(seg_acc, dtype=np.float64),
         per_trajectory_ari=np.array(ari, dtype=np.float64),
     )
+
+
+# --------------------------------------------------------------------------- ARI
+
+
+def _pairs(counts: np.ndarray) -> int:
+    """``sum C(m) = sum m (m - 1) / 2`` over the counts, as an exact Python int."""
+    c = counts.astype(np.int64)
+    return int((c * (c - 1) // 2).sum())
+
+
+def adjusted_rand_index(labels_true, labels_pred) -> float:
+    """Adjusted Rand index of two labelings of the same samples.
+
+    Hubert & Arabie's (1985) index from the contingency table (see the module
+    docstring); it gives the same values as
+    ``sklearn.metrics.adjusted_rand_score``, including its edge cases (1.0
+    for no or one sample, for two single-cluster labelings and for two
+    all-singleton labelings).
+
+    Parameters
+    ----------
+    labels_true, labels_pred : array-like, shape (n_samples,)
+        Cluster labels (any sortable values: ints, strings); only which
+        samples share a label matters.
+
+    Returns
+    -------
+    float in [-0.5, 1]
+        1 for identical partitions, about 0 for independent ones.
+
+    References
+    ----------
+    Hubert, L., Arabie, P. (1985). Comparing partitions. Journal of
+    Classification 2, 193-218.
+    """
+    a = np.asarray(labels_true)
+    b = np.asarray(labels_pred)
+    if a.ndim != 1 or b.ndim != 1:
+        raise ValueError(
+            f"labels_true and labels_pred must be 1-D; got shapes {a.shape} and {b.shape}"
+        )
+    if a.shape != b.shape:
+        raise ValueError(
+            "labels_true and labels_pred must label the same samples; got "
+            f"{a.size} and {b.size} labels"
+        )
+    n = int(a.size)
+    if n < 2:
+        return 1.0
+    _, ai = np.unique(a, return_inverse=True)
+    bu, bi = np.unique(b, return_inverse=True)
+    ai = ai.reshape(-1).astype(np.int64)
+    bi = bi.reshape(-1).astype(np.int64)
+    _, cell = np.unique(ai * len(bu) + bi, return_counts=True)  # nonzero n_ij
+    index = _pairs(cell)
+    rows = _pairs(np.bincount(ai))
+    cols = _pairs(np.bincount(bi))
+    total = n * (n - 1) // 2
+    # (index - E) / ((A + B) / 2 - E) with E = A B / C(n), in integers
+    num = 2 * (total * index - rows * cols)
+    den = total * (rows + cols) - 2 * rows * cols
+    if den == 0:
+        return 1.0
+    return num / den

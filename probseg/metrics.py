@@ -114,6 +114,7 @@ import numpy as np
 from probseg._validation import as_boundaries, n_steps_per_trajectory, seconds_to_samples
 from probseg.label_metrics import (
     LabelScore,
+    adjusted_rand_index,
     frame_labels,
     label_ari,
     label_scores,
@@ -134,6 +135,7 @@ __all__ = [
     "segment_majority_accuracy",
     "label_ari",
     "label_scores",
+    "adjusted_rand_index",
 ]
 
 

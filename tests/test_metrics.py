@@ -1,5 +1,7 @@
 """Tests of probseg.metrics: the neighbourhood F-score and the label scores."""
 
+import subprocess
+import sys
 from functools import cache
 
 import numpy as np
@@ -9,6 +11,7 @@ from hypothesis import strategies as st
 from scipy.optimize import linear_sum_assignment
 
 from probseg.metrics import (
+    adjusted_rand_index,
     f_score,
     f_score_curve,
     frame_labels,
@@ -450,3 +453,75 @@ def test_bad_labels_are_errors():
         segment_label_accuracy([4], ["a", "b"], [5], ["a", "b"], 0)
     with pytest.raises(ValueError, match="one entry per trajectory"):
         label_scores([[4]], [["a", "b"]], [], [], 10)
+
+
+# --------------------------------------------------------------------------- ARI
+
+
+@pytest.mark.parametrize("seed", range(8))
+def test_ari_matches_sklearn_on_random_labelings(seed):
+    from sklearn.metrics import adjusted_rand_score
+
+    rng = np.random.default_rng(seed)
+    for _ in range(25):
+        n = int(rng.integers(2, 400))
+        ka, kb = int(rng.integers(1, 12)), int(rng.integers(1, 12))
+        a = rng.integers(0, ka, n)
+        b = rng.integers(0, kb, n)
+        if rng.random() < 0.3:  # correlated labelings as well as independent ones
+            b = np.where(rng.random(n) < 0.8, a, b)
+        assert adjusted_rand_index(a, b) == pytest.approx(
+            adjusted_rand_score(a, b), rel=1e-12, abs=1e-15
+        )
+        if len(set(a)) > 1 or len(set(b)) > 1:  # the formula by hand has no 0 / 0 rule
+            assert adjusted_rand_index(a, b) == pytest.approx(
+                ari_by_hand(a, b), rel=1e-9, abs=1e-12
+            )
+    # string labels and a large sample (pair counts beyond 2**53 need exact integers)
+    a = rng.choice(["reach", "grasp", "place"], 200_000)
+    b = np.where(rng.random(a.size) < 0.9, a, "other")
+    assert adjusted_rand_index(a, b) == pytest.approx(adjusted_rand_score(a, b), rel=1e-12)
+
+
+@pytest.mark.parametrize(
+    "a, b",
+    [
+        ([], []),  # no sample
+        ([3], [7]),  # one sample
+        ([0, 0, 0, 0], [1, 1, 1, 1]),  # both a single cluster
+        ([0, 1, 2, 3], [5, 6, 7, 8]),  # both all singletons
+        ([0, 0, 0, 0], [0, 1, 2, 3]),  # one cluster against singletons
+        ([0, 1, 2, 3], [0, 0, 0, 0]),
+        ([0, 0, 1, 1], [0, 1, 0, 1]),  # worse than chance
+        ([0, 0, 1, 1], [1, 1, 0, 0]),  # renamed
+        ([0, 0, 0, 1], [0, 0, 1, 1]),
+        (["b", "a", "b"], ["x", "y", "x"]),
+    ],
+)
+def test_ari_edge_cases_match_sklearn(a, b):
+    from sklearn.metrics import adjusted_rand_score
+
+    ours = adjusted_rand_index(a, b)
+    assert isinstance(ours, float)
+    assert ours == pytest.approx(adjusted_rand_score(a, b), rel=1e-12, abs=1e-15)
+
+
+def test_ari_input_errors():
+    with pytest.raises(ValueError, match="same samples"):
+        adjusted_rand_index([0, 1, 1], [0, 1])
+    with pytest.raises(ValueError, match="1-D"):
+        adjusted_rand_index([[0, 1]], [[0, 1]])
+
+
+def test_metrics_import_without_scikit_learn():
+    # probseg.metrics (and the label scores) need numpy, scipy and the standard library only
+    code = (
+        "import sys\n"
+        "sys.modules['sklearn'] = None\n"  # any import of sklearn now fails
+        "import probseg.metrics as m\n"
+        "print(m.label_ari([4], ['a', 'b'], [5], ['a', 'b'], 10))\n"
+        "assert not any(k.split('.')[0] == 'sklearn' for k in sys.modules if sys.modules[k])\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
+    assert out.returncode == 0, out.stderr
+    assert float(out.stdout) == pytest.approx(ari_by_hand("aaaabbbbbb", "aaaaabbbbb"))
