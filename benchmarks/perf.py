@@ -193,33 +193,32 @@ def peer_pipeline_seconds_per_task(n_tasks: int = 40, seed: int = 0) -> float:
     from movement_primitives.promp import ProMP as PeerProMP
 
     from probseg.library import load_library
-    from probseg.stitch import StitchConfig, _Model
+    from probseg.planning import RandomWalkPlanner
+    from probseg.stitch import StitchConfig
 
     lib = load_library("sandwich")
     kin = lib.kinematics()
-    model = _Model(lib, StitchConfig().validate(lib))
+    config = StitchConfig().validate(lib)
+    planner = RandomWalkPlanner(lib, config)
     peers = []
     for name in lib.names:
         p = lib.promps[name]
         peers.append(PeerProMP(p.n_dofs, p.n_basis).from_weight_distribution(p.mu_w_, p.sigma_w_))
     rng = np.random.default_rng(seed)
     rs = np.random.RandomState(seed)
-    cov = model.config.endpoint_var * np.eye(lib.n_dofs)
+    cov = config.endpoint_var * np.eye(lib.n_dofs)
     # The plan (walk, durations, junction points) is probseg's and not timed;
     # the timed work is what the peer libraries do: conditioning, sampling, FK.
-    plan = model.plan(n_tasks, rng)
+    plans = planner.plan(n_tasks, rng)
     t = time.perf_counter()
-    pos = 0
-    for n in plan["n_per"]:
+    for plan in plans:
         pieces = []
-        for i in range(pos, pos + n):
-            k = plan["all_seq"][i]
-            c = peers[k].condition_position(plan["starts"][i], cov, t=0.0, t_max=1.0)
-            c = c.condition_position(plan["ends"][i], cov, t=1.0, t_max=1.0)
+        for i, k in enumerate(plan.primitives):
+            c = peers[k].condition_position(plan.starts[i], cov, t=0.0, t_max=1.0)
+            c = c.condition_position(plan.ends[i], cov, t=1.0, t_max=1.0)
             # a fresh time array each call: movement_primitives divides it in place
-            steps = np.linspace(0.0, 1.0, int(plan["all_steps"][i]))
+            steps = np.linspace(0.0, 1.0, int(plan.durations[i]))
             pieces.append(c.sample_trajectories(steps, 1, rs)[0])
-        pos += n
         kin.forward_reference(np.concatenate(pieces))
     return (time.perf_counter() - t) / n_tasks
 

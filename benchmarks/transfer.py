@@ -5,7 +5,7 @@
 
 For every variant (a feature set and a subset of the ``transfer`` options of
 :class:`probseg.segmenters.neural.NeuralSegmenter`, see
-:mod:`probseg.transfer`) and every leave-one-group-out fold of each
+:mod:`probseg.simreal`) and every leave-one-group-out fold of each
 recordings folder, the detector is trained with ``fit_recordings`` on the
 fold's training recordings only and scored on the held-out group. Beside the
 real F-score the table gives the two synthetic figures that measure the gap:
@@ -52,6 +52,8 @@ from pathlib import Path
 
 import numpy as np
 
+from probseg.simreal import STITCH_OPTIONS  # the options that shape the stitched tasks
+
 VARIANTS = {
     # name: (features, transfer options)
     "paper": ("kinematic", "none"),
@@ -97,8 +99,6 @@ for _name, _members in ENSEMBLES.items():
     VARIANTS[_name] = (_m0["features"], _m0["transfer"])
 
 
-#: the options that shape the stitched tasks themselves
-STITCH_OPTIONS = ("stats", "template", "smooth", "rest", "augment")
 
 
 def _margins(recset):
@@ -131,8 +131,8 @@ def run_fold(
     variant, folder, recset, fold, train_idx, test_idx, margins, params, seed, synthetic=True
 ):
     from probseg.recordings import resample_recordings
-    from probseg.segmenters.neural import POSITION_COLUMNS, NeuralSegmenter
-    from probseg.transfer import parse_transfer, stitch_like
+    from probseg.segmenters.neural import POSITION_COLUMNS, NeuralSegmenter, parse_transfer
+    from probseg.simreal import stitch_like
 
     feats, transfer = VARIANTS[variant]
     train = resample_recordings(recset, train_idx)

@@ -34,9 +34,10 @@ import numpy as np
 
 from .data import SegmentationDataset
 from .library import PrimitiveLibrary
-from .promp import EndpointSampler, safe_cholesky
+from .planning import RandomWalkPlanner, TaskPlan
+from .promp import EndpointSampler, ViaPoint, safe_cholesky
 
-__all__ = ["StitchConfig", "stitch", "REGIMES"]
+__all__ = ["REGIMES", "Renderer", "StitchConfig", "stitch"]
 
 REGIMES = ("rest", "blend")
 # Tasks per random stream: fixed, so that the output is the same bits for any
@@ -128,203 +129,204 @@ class StitchConfig:
         return out
 
 
-class _Model:
-    """Per-library quantities shared by all tasks: samplers and junction laws."""
+class Renderer:
+    """Turns task plans into trajectories: step 5 of Algorithm 1 and the assembly.
+
+    Every piece is its primitive's ProMP conditioned on the plan's start and
+    end positions (observation variance ``config.endpoint_var``) and sampled
+    with the plan's number of samples; the pieces' displacements add, so the
+    task is continuous. Plans without ``smooth`` are sampled in one batch per
+    primitive (:class:`~probseg.promp.EndpointSampler`); ``smooth`` plans
+    piece by piece, each piece also conditioned on the velocity at which the
+    previous one ended.
+
+    Parameters
+    ----------
+    library : PrimitiveLibrary
+    config : StitchConfig
+        Validated; ``endpoint_var``, ``noise`` and ``joint_noise`` are read.
+    """
+
+    #: observation variance of the junction velocities of ``smooth`` plans
+    VELOCITY_VAR = 1e-10
 
     def __init__(self, library: PrimitiveLibrary, config: StitchConfig) -> None:
         self.library = library
         self.config = config
-        k, d = library.n_primitives, library.n_dofs
         var = config.endpoint_var
         promps = [library.promps[n] for n in library.names]
-        if library.relative:
-            self.samplers = [EndpointSampler(p, start_cov=var, end_cov=None) for p in promps]
-        else:
-            self.samplers = [EndpointSampler(p, start_cov=var, end_cov=var) for p in promps]
-        # Marginal of the first and last sample of every primitive.
-        self.start_mean = np.empty((k, d))
-        self.end_mean = np.empty((k, d))
-        start_cov = np.empty((k, d, d))
-        end_cov = np.empty((k, d, d))
-        for i, p in enumerate(promps):
-            phi = p.basis(np.array([0.0, 1.0]))
-            w = p.mu_w_.reshape(d, p.n_basis)
-            m = phi @ w.T
-            s = p.sigma_w_.reshape(d, p.n_basis, d, p.n_basis)
-            c = np.einsum("tk,dkel,tl->tde", phi, s, phi)
-            self.start_mean[i], self.end_mean[i] = m
-            start_cov[i], end_cov[i] = c
-        self.start_chol = np.array([safe_cholesky(c, "start covariance") for c in start_cov])
-        self.end_chol = np.array([safe_cholesky(c, "end covariance") for c in end_cov])
-        # Junction a -> b: product of N(end_a) and N(start_b).
-        self.junction_mean = np.zeros((k, k, d))
-        self.junction_chol = np.zeros((k, k, d, d))
-        if not library.relative:
-            prec_end = np.linalg.inv(end_cov)
-            prec_start = np.linalg.inv(start_cov)
-            for a in range(k):
-                for b in np.flatnonzero(library.transitions[a]):
-                    cov = np.linalg.inv(prec_end[a] + prec_start[b])
-                    cov = 0.5 * (cov + cov.T)
-                    self.junction_mean[a, b] = cov @ (
-                        prec_end[a] @ self.end_mean[a] + prec_start[b] @ self.start_mean[b]
-                    )
-                    self.junction_chol[a, b] = safe_cholesky(cov, "junction covariance")
-        # Duration range of every primitive, in output steps.
-        lib_dt = library.dt
-        out_dt = config.dt
-        ratio = 1.0 if (lib_dt is None or out_dt is None) else lib_dt / out_dt
-        durs = [library.durations(n) * ratio for n in library.names]
-        self.dur_lo = np.array([d_.min() for d_ in durs]) * config.duration_scale[0]
-        self.dur_hi = np.array([d_.max() for d_ in durs]) * config.duration_scale[1]
-        self.successors = [np.flatnonzero(row) for row in library.transitions]
+        end_cov = None if library.relative else var
+        self.samplers = [EndpointSampler(p, start_cov=var, end_cov=end_cov) for p in promps]
+        origin = library.settings.get("origin", library.settings.get("anchor_configuration"))
+        self.origin = (
+            np.zeros(library.n_dofs) if origin is None else np.asarray(origin, dtype=np.float64)
+        )
 
-    def chunk(self, n_tasks: int, rng: np.random.Generator):
-        """One chunk of tasks from one random stream: plan, sample, assemble."""
-        plan = self.plan(n_tasks, rng)
-        pieces = self.sample_pieces(plan, rng)
-        return self.assemble(plan, pieces)
+    # ------------------------------------------------------------ public
+    def render(self, plans: list[TaskPlan], rng: np.random.Generator):
+        """Sample and assemble ``plans`` in the library's space.
 
-    def plan(self, n_tasks: int, rng: np.random.Generator) -> dict:
-        """Steps 2-4 of Algorithm 1 and the junction points of every task.
+        Plans without ``smooth`` are sampled first, in one batch; ``smooth``
+        plans follow in order.
 
-        Returns a dict with ``seqs`` (primitive indices per task), ``steps``
-        (steps per primitive), ``overlaps`` (blend overlaps), the flat
-        per-occurrence arrays ``all_seq``, ``all_steps``, ``starts`` and
-        ``ends`` (conditioning targets, shape (n_occurrences, D)) and
-        ``n_per`` (primitives per task).
+        Returns
+        -------
+        tasks : list of ndarray, shape (T_i, D)
+        boundaries : list of ndarray of int64
+        labels : list of list of str
         """
-        cfg = self.config
-        lib = self.library
-        k, d = lib.n_primitives, lib.n_dofs
-        lo, hi = cfg.n_primitives
-        # --- plan: walk, durations, overlaps, junctions (per task, small)
-        seqs, steps, overlaps = [], [], []
-        first_fixed = None if cfg.first is None else lib.index(cfg.first)
-        for _ in range(n_tasks):
-            n = int(rng.integers(lo, hi + 1))
-            cur = int(rng.integers(k)) if first_fixed is None else first_fixed
-            seq = [cur]
-            for _ in range(n - 1):
-                succ = self.successors[cur]
-                cur = int(succ[rng.integers(len(succ))])
-                seq.append(cur)
-            seq = np.array(seq)
-            u = rng.random(n)
-            st = np.maximum(
-                np.rint(self.dur_lo[seq] + u * (self.dur_hi[seq] - self.dur_lo[seq])), 2
-            )
-            seqs.append(seq)
-            steps.append(st.astype(np.int64))
-            if cfg.regime == "blend" and n > 1:
-                f = cfg.blend_fraction[0] + rng.random(n - 1) * (
-                    cfg.blend_fraction[1] - cfg.blend_fraction[0]
-                )
-                shorter = np.minimum(steps[-1][:-1], steps[-1][1:])
-                overlaps.append(np.floor(f * shorter).astype(np.int64))
-            else:
-                # At rest the next piece starts on the previous piece's last
-                # sample (the junction): one shared sample, not a duplicated
-                # one, which would leave an artificial zero-velocity step that
-                # no real recording has.
-                overlaps.append(np.ones(n - 1, dtype=np.int64))
-        # Junction points: task start, inner junctions, task end.
-        n_per = np.array([len(s) for s in seqs])
-        all_seq = np.concatenate(seqs)
-        first_idx = np.cumsum(n_per) - n_per
-        is_first = np.zeros(len(all_seq), dtype=bool)
-        is_first[first_idx] = True
-        is_last = np.zeros(len(all_seq), dtype=bool)
-        is_last[first_idx + n_per - 1] = True
-        if lib.relative:
-            starts = np.zeros((len(all_seq), d))
-            ends = None
-        else:
-            eps = rng.standard_normal((len(all_seq) + n_tasks, d))
-            # start of each primitive = junction with its predecessor
-            starts = np.empty((len(all_seq), d))
-            ends = np.empty((len(all_seq), d))
-            e_start = eps[: len(all_seq)]
-            e_end = eps[len(all_seq) :]
-            f = np.flatnonzero(is_first)
-            starts[f] = self.start_mean[all_seq[f]] + np.einsum(
-                "nij,nj->ni", self.start_chol[all_seq[f]], e_start[f]
-            )
-            inner = np.flatnonzero(~is_first)
-            a, b = all_seq[inner - 1], all_seq[inner]
-            starts[inner] = self.junction_mean[a, b] + np.einsum(
-                "nij,nj->ni", self.junction_chol[a, b], e_start[inner]
-            )
-            ends[inner - 1] = starts[inner]
-            last = np.flatnonzero(is_last)
-            ends[last] = self.end_mean[all_seq[last]] + np.einsum(
-                "nij,nj->ni", self.end_chol[all_seq[last]], e_end
-            )
-        return {
-            "seqs": seqs,
-            "steps": steps,
-            "overlaps": overlaps,
-            "all_seq": all_seq,
-            "all_steps": np.concatenate(steps),
-            "starts": starts,
-            "ends": ends,
-            "n_per": n_per,
-        }
+        batch = [i for i, p in enumerate(plans) if not p.smooth]
+        tasks: list = [None] * len(plans)
+        bounds: list = [None] * len(plans)
+        if batch:
+            moving = [self._moving_part(plans[i]) for i in batch]
+            pieces = self._sample_pieces(moving, rng)
+            pos = 0
+            for i, m in zip(batch, moving, strict=True):
+                n = m.n_pieces
+                x, b = self._assemble(m, pieces[pos : pos + n])
+                tasks[i], bounds[i] = self.insert_holds(plans[i], x, b)
+                pos += n
+        for i, p in enumerate(plans):
+            if p.smooth:
+                tasks[i], bounds[i] = self._render_smooth(p, rng)
+        names = self.library.names
+        labels = [[names[k] for k in p.primitives] for p in plans]
+        return tasks, bounds, labels
 
-    def sample_pieces(self, plan: dict, rng: np.random.Generator) -> list[np.ndarray]:
-        """Step 5: every primitive occurrence conditioned and sampled, batched per primitive."""
-        all_seq, all_steps = plan["all_seq"], plan["all_steps"]
-        starts, ends = plan["starts"], plan["ends"]
-        pieces: list[np.ndarray | None] = [None] * len(all_seq)
-        for p in range(self.library.n_primitives):
-            idx = np.flatnonzero(all_seq == p)
+    # ----------------------------------------------------------- batched
+    @staticmethod
+    def _moving_part(plan: TaskPlan) -> TaskPlan:
+        """The plan without its holds (its neighbours meet across a hold)."""
+        if not plan.holds.any():
+            return plan
+        keep = np.flatnonzero(~plan.holds)
+        return TaskPlan(
+            plan.primitives[keep],
+            plan.durations[keep],
+            np.ones(len(keep) - 1, dtype=np.int64),
+            None if plan.starts is None else plan.starts[keep],
+            None if plan.ends is None else plan.ends[keep],
+        )
+
+    def _sample_pieces(self, plans: list[TaskPlan], rng) -> list[np.ndarray]:
+        """Every piece of every plan conditioned and sampled, batched per primitive."""
+        all_seq = np.concatenate([p.primitives for p in plans])
+        all_steps = np.concatenate([p.durations for p in plans])
+        relative = plans[0].ends is None
+        starts = np.concatenate([p.starts for p in plans])
+        ends = None if relative else np.concatenate([p.ends for p in plans])
+        pieces: list = [None] * len(all_seq)
+        for k in range(self.library.n_primitives):
+            idx = np.flatnonzero(all_seq == k)
             if len(idx) == 0:
                 continue
-            sampler = self.samplers[p]
-            out = sampler.sample(
+            out = self.samplers[k].sample(
                 all_steps[idx], starts[idx], None if ends is None else ends[idx], rng=rng
             )
             for j, i in enumerate(idx):
                 pieces[i] = out[j]
-        return pieces  # type: ignore[return-value]
+        return pieces
 
-    def assemble(self, plan: dict, pieces: list[np.ndarray]):
-        """Append the pieces of every task; displacements add, so tasks are continuous."""
-        cfg, lib = self.config, self.library
-        d = lib.n_dofs
-        seqs, steps, overlaps = plan["seqs"], plan["steps"], plan["overlaps"]
-        starts, n_per = plan["starts"], plan["n_per"]
-        origin = lib.settings.get("origin", lib.settings.get("anchor_configuration"))
-        origin = np.zeros(d) if origin is None else np.asarray(origin, dtype=np.float64)
-        tasks, bounds, labels = [], [], []
-        pos = 0
-        for t in range(len(seqs)):
-            n = n_per[t]
-            seg = pieces[pos : pos + n]
-            ov = overlaps[t]
-            st = steps[t]
-            t0 = np.zeros(n, dtype=np.int64)
-            t0[1:] = np.cumsum(st[:-1] - ov)
-            total = int(t0[-1] + st[-1])
-            base = starts[pos] if not lib.relative else origin
-            y = np.broadcast_to(base, (total, d)).copy()
-            # Each piece adds its displacement while it runs and holds its final
-            # displacement afterwards (a step, accumulated by one cumsum).
-            step = np.zeros((total + 1, d))
-            for i in range(n):
-                disp = seg[i] - seg[i][0]
-                y[t0[i] : t0[i] + st[i]] += disp
-                step[t0[i] + st[i]] += disp[-1]
-            y += np.cumsum(step[:total], axis=0)
-            if cfg.regime == "blend":
-                b = t0[1:] + ov // 2
+    def _assemble(self, plan: TaskPlan, seg: list[np.ndarray]):
+        """Append the pieces of one plan; displacements add, so the task is continuous."""
+        d = self.library.n_dofs
+        n, st, ov = plan.n_pieces, plan.durations, plan.overlaps
+        t0 = np.zeros(n, dtype=np.int64)
+        t0[1:] = np.cumsum(st[:-1] - ov)
+        total = int(t0[-1] + st[-1])
+        base = plan.starts[0] if not self.library.relative else self.origin
+        y = np.broadcast_to(base, (total, d)).copy()
+        # Each piece adds its displacement while it runs and holds its final
+        # displacement afterwards (a step, accumulated by one cumsum).
+        step = np.zeros((total + 1, d))
+        for i in range(n):
+            disp = seg[i] - seg[i][0]
+            y[t0[i] : t0[i] + st[i]] += disp
+            step[t0[i] + st[i]] += disp[-1]
+        y += np.cumsum(step[:total], axis=0)
+        # the boundary is the middle of the overlap (the shared sample at rest)
+        return y, (t0[1:] + ov // 2).astype(np.int64)
+
+    @staticmethod
+    def insert_holds(plan: TaskPlan, x: np.ndarray, b: np.ndarray):
+        """Put the plan's holds into ``x`` (boundaries ``b``), rendered without them.
+
+        A hold repeats the sample before it (the task's first sample when it
+        comes first), which keeps the position continuous.
+        """
+        if not plan.holds.any():
+            return x, b
+        edges = np.concatenate([[0], b, [len(x)]]).astype(np.int64)
+        pieces, j = [], 0
+        for hold, d in zip(plan.holds, plan.durations, strict=True):
+            if not hold:
+                pieces.append(x[edges[j] : edges[j + 1]])
+                j += 1
             else:
-                b = t0[1:]
-            tasks.append(y)
-            bounds.append(b.astype(np.int64))
-            labels.append([lib.names[i] for i in seqs[t]])
+                base = pieces[-1][-1] if pieces else x[0]
+                pieces.append(np.repeat(base[None], int(d), axis=0))
+        bounds = np.cumsum([len(p) for p in pieces])[:-1].astype(np.int64)
+        return np.concatenate(pieces, axis=0), bounds
+
+    # ------------------------------------------------------------ smooth
+    def _render_smooth(self, plan: TaskPlan, rng):
+        """One plan piece by piece, continuous in position and velocity.
+
+        Piece ``i`` is its ProMP conditioned on its junction positions and on
+        a start velocity equal to the end velocity of piece ``i - 1`` (per
+        sample); the first piece starts and the last ends at zero velocity.
+        With ``velocity_columns`` only those DoFs' velocities are conditioned:
+        an extra signal such as a contact force is continuous at a junction
+        but its rate may jump there, as it does when a tool touches a surface.
+        """
+        starts, ends = plan.starts, plan.ends
+        var = self.config.endpoint_var
+        cols = plan.velocity_columns
+        dofs = None if cols is None else tuple(range(int(cols)))
+        pieces: list[np.ndarray] = []
+        bounds: list[int] = []
+        vel = None
+        pos = 0
+        last = plan.n_pieces - 1
+        for i, (k, n, hold) in enumerate(
+            zip(plan.primitives, plan.durations, plan.holds, strict=True)
+        ):
+            n = int(n)
+            if i > 0:
+                bounds.append(pos)
+            if hold:
+                base = pieces[-1][-1] if pieces else starts[i]
+                pieces.append(np.repeat(base[None], n, axis=0))
+                pos += n
+                vel = np.zeros_like(base)
+                continue
+            promp = self.samplers[k].promp
+            vias = [ViaPoint(0.0, starts[i], var), ViaPoint(1.0, ends[i], var)]
+            # a later piece starts one sample after the previous one's last
+            # sample: it is drawn with n + 1 samples and its first one dropped
+            m = n if not pieces else n + 1
+            # per-sample velocity: d/dz divided by the samples per unit phase
+            v0 = np.zeros(starts.shape[1]) if vel is None else vel
+            v0 = v0 if dofs is None else v0[list(dofs)]
+            vias.append(ViaPoint(0.0, v0, self.VELOCITY_VAR, "velocity", float(m - 1), dofs))
+            if i == last:
+                vias.append(
+                    ViaPoint(
+                        1.0, np.zeros_like(v0), self.VELOCITY_VAR, "velocity", float(m - 1), dofs
+                    )
+                )
+            c = promp.condition(vias)
+            chol = safe_cholesky(c.sigma_w_, "conditioned sigma_w", 1e-10)
+            w = c.mu_w_ + chol @ rng.standard_normal(c.mu_w_.size)
+            y = promp.basis(promp.phase(m)) @ w.reshape(promp.n_dofs, promp.n_basis).T
+            if pieces:
+                # displacements add, so the task is continuous in position
+                y = (y - y[0] + pieces[-1][-1])[1:]
+            pieces.append(y)
+            vel = y[-1] - y[-2]
             pos += n
-        return tasks, bounds, labels
+        return np.concatenate(pieces, axis=0), np.asarray(bounds, dtype=np.int64)
 
 
 def _kinematics_for(library: PrimitiveLibrary, kinematics):
@@ -337,20 +339,17 @@ def _chunk_rng(seed: int, chunk_id: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([int(seed), int(chunk_id)]))
 
 
-def _chunk_lengths(model: _Model, seed: int, chunk_id: int, n: int) -> np.ndarray:
-    """Task lengths of a chunk, from its plan alone (the plan is cheap)."""
-    plan = model.plan(n, _chunk_rng(seed, chunk_id))
-    return np.array(
-        [int(st.sum() - ov.sum()) for st, ov in zip(plan["steps"], plan["overlaps"], strict=True)],
-        dtype=np.int64,
-    )
+def _chunk_lengths(planner: RandomWalkPlanner, seed: int, chunk_id: int, n: int) -> np.ndarray:
+    """Task lengths of a chunk, from its plans alone (planning is cheap)."""
+    plans = planner.plan(n, _chunk_rng(seed, chunk_id))
+    return np.array([p.length for p in plans], dtype=np.int64)
 
 
-def _make_chunk(model: _Model, kin, seed: int, chunk_id: int, n: int, dtype):
+def _make_chunk(planner, renderer, kin, seed: int, chunk_id: int, n: int, dtype):
     rng = _chunk_rng(seed, chunk_id)
-    tasks, bounds, labels = model.chunk(n, rng)
+    tasks, bounds, labels = renderer.render(planner.plan(n, rng), rng)
     joint = np.concatenate(tasks, axis=0)
-    cfg = model.config
+    cfg = renderer.config
     cart = kin.forward(joint)
     if cfg.noise > 0:
         cart = cart + cfg.noise * rng.standard_normal(cart.shape)
@@ -370,14 +369,16 @@ def _init_worker(library, config, kin_spec, dtype) -> None:
     from .kinematics import load_kinematics
 
     threadpool_limits(1)
-    _WORKER["model"] = _Model(library, config)
+    _WORKER["planner"] = RandomWalkPlanner(library, config)
+    _WORKER["renderer"] = Renderer(library, config)
     _WORKER["kin"] = load_kinematics(kin_spec) if isinstance(kin_spec, str) else kin_spec
     _WORKER["dtype"] = dtype
 
 
 def _run_chunk(args):
     seed, chunk_id, n = args
-    return _make_chunk(_WORKER["model"], _WORKER["kin"], seed, chunk_id, n, _WORKER["dtype"])
+    w = _WORKER
+    return _make_chunk(w["planner"], w["renderer"], w["kin"], seed, chunk_id, n, w["dtype"])
 
 
 def stitch(
@@ -430,10 +431,11 @@ def stitch(
     # One BLAS thread here too: a threaded matmul sums in another order, and the
     # same seed must give the same bits in this process and in the workers.
     with threadpool_limits(1):
-        model = _Model(library, config)
+        planner = RandomWalkPlanner(library, config)
+        renderer = Renderer(library, config)
         # The plans fix every task's length, so the output is allocated once and
         # each chunk is written into place as it arrives (no second copy).
-        lengths = np.concatenate([_chunk_lengths(model, seed, c, n) for c, n in enumerate(sizes)])
+        lengths = np.concatenate([_chunk_lengths(planner, seed, c, n) for c, n in enumerate(sizes)])
         offsets = np.zeros(len(lengths) + 1, dtype=np.int64)
         np.cumsum(lengths, out=offsets[1:])
         task_off = np.cumsum([0] + sizes)
@@ -463,7 +465,7 @@ def stitch(
             bar = tqdm(total=int(n_tasks), desc="stitching", unit="task")
         if workers == 1 or n_chunks == 1:
             for c, n in enumerate(sizes):
-                store(_make_chunk(model, kin, seed, c, n, dtype))
+                store(_make_chunk(planner, renderer, kin, seed, c, n, dtype))
                 if bar is not None:
                     bar.update(n)
         else:

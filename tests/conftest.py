@@ -2,8 +2,10 @@
 
 import numpy as np
 import pytest
+from recording_fixtures import DT, make_recording, with_force
 
 from probseg.library import PrimitiveLibrary
+from probseg.recordings import RecordingSet
 
 POINTS = {"A": (0.0, 0.0, 0.0), "B": (0.3, 0.0, 0.0), "C": (0.3, 0.3, 0.1)}
 EDGES = {"ab": ("A", "B"), "bc": ("B", "C"), "ca": ("C", "A"), "ba": ("B", "A")}
@@ -39,3 +41,20 @@ def toy_demos(n_demos=10, seed=0):
 @pytest.fixture(scope="session")
 def toy_library():
     return PrimitiveLibrary(toy_demos(), "cartesian", ["x", "y", "z"], dt=0.01, n_basis=12)
+
+
+# labelled recordings like a wiping task (tests of the recordings pipeline)
+@pytest.fixture(scope="module")
+def recset():
+    rng = np.random.default_rng(5)
+    return RecordingSet(
+        [make_recording(i, rng) for i in range(4)], DT, "cartesian", ["x", "y", "z"]
+    )
+
+
+@pytest.fixture(scope="module")
+def recset_force(recset):
+    rng = np.random.default_rng(9)
+    return RecordingSet(
+        [with_force(r, rng) for r in recset.recordings], DT, "cartesian", ["x", "y", "z", "f"]
+    )

@@ -325,7 +325,7 @@ class Segmenter(abc.ABC):
         The default fits on the recordings themselves (their data, boundaries
         and labels), or, for a class with ``trains_on_stitched = True``, on
         ``n_stitched`` (default 200) StitchMP tasks stitched from a library of
-        their labelled segments (:func:`probseg.transfer.stitch_like` with the
+        their labelled segments (:func:`probseg.simreal.stitch_like` with the
         recordings' label sequences and durations; the class attribute
         ``position_columns`` says which columns are positions). Segmenters that build
         their training data otherwise override it (the neural detector has
@@ -348,7 +348,7 @@ class Segmenter(abc.ABC):
             raise ValueError("fit_recordings needs at least one training recording")
         dt_use = recordings.dt if recordings.dt is not None else dt
         if getattr(self, "trains_on_stitched", False):
-            from ..transfer import stitch_like
+            from ..simreal import stitch_like
 
             gen = stitch_like(
                 recordings,

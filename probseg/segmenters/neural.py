@@ -33,7 +33,7 @@ it does not give the architecture. probseg's detector:
 * **Real recordings** (beyond the paper): :meth:`NeuralSegmenter.fit_recordings`
   trains on tasks stitched from a library of labelled recordings' segments
   and can bring the stitched data and the decision closer to the
-  recordings (the ``transfer`` options of :mod:`probseg.transfer`:
+  recordings (the ``transfer`` options of :mod:`probseg.simreal`:
   recording statistics and whole-recording duration templates,
   velocity-continuous junctions, rests, augmentation, calibration on the
   recordings, fine-tuning on them, and decoding under their label sequences
@@ -72,7 +72,18 @@ from scipy.special import gammaln
 
 from .._validation import seconds_to_samples
 from ..metrics import f_score
+from ..simreal import STITCH_OPTIONS, parse_options
 from .base import Segmenter, checked_boundaries, peaks_to_boundaries, resample
+
+#: options of the recordings pipeline: the data options of
+#: :func:`probseg.simreal.stitch_like` and the detector's own (``calibrate``,
+#: ``finetune``, ``decode``; see :class:`NeuralSegmenter`)
+TRANSFER_OPTIONS = (*STITCH_OPTIONS, "calibrate", "finetune", "decode")
+
+
+def parse_transfer(text) -> tuple[str, ...]:
+    """``"stats,rest"`` / ``"all"`` / ``"none"`` / a sequence -> option tuple."""
+    return parse_options(text, TRANSFER_OPTIONS, "transfer option")
 
 __all__ = ["NeuralSegmenter", "decode_sequences", "features", "n_features", "periodicity"]
 
@@ -628,8 +639,8 @@ class NeuralSegmenter(Segmenter):
         reach before it (measured by ``benchmarks.transfer``).
     transfer : str
         Options of :meth:`fit_recordings`, a comma-separated subset of
-        :data:`probseg.transfer.TRANSFER_OPTIONS` (or ``all``, ``none``); see
-        :mod:`probseg.transfer`. :meth:`fit` ignores it.
+        :data:`TRANSFER_OPTIONS` (or ``all``, ``none``); see
+        :mod:`probseg.simreal`. :meth:`fit` ignores it.
     stitched_n : int
         Tasks stitched by :meth:`fit_recordings`.
     finetune_epochs : int
@@ -787,7 +798,6 @@ class NeuralSegmenter(Segmenter):
             raise ValueError(
                 f"features must be 'auto' or one of {tuple(FEATURE_SETS)}; got {self.features!r}"
             )
-        from ..transfer import parse_transfer
 
         parse_transfer(self.transfer)
         if self.decode_scale is not None and not (
@@ -1141,7 +1151,7 @@ class NeuralSegmenter(Segmenter):
         """Train on StitchMP tasks that follow some labelled recordings.
 
         The paper's protocol, with the options of ``transfer`` (see
-        :mod:`probseg.transfer`): a library from the labelled segments of
+        :mod:`probseg.simreal`): a library from the labelled segments of
         the recordings at ``indices`` (a fold's training groups; nothing else
         is read), ``stitched_n`` tasks stitched from it (``stats``, ``rest``,
         ``augment``), training on them, then optionally ``finetune``
@@ -1156,7 +1166,7 @@ class NeuralSegmenter(Segmenter):
             At one rate (``probseg.recordings.resample_recordings``); Cartesian
             positions in the first three columns, then any extra signals
             (stitched and augmented with the positions; see
-            :func:`probseg.transfer.stitch_like`, ``position_columns``).
+            :func:`probseg.simreal.stitch_like`, ``position_columns``).
         indices : sequence of int, optional
             Training recordings (default all).
         dt : float, optional
@@ -1168,7 +1178,7 @@ class NeuralSegmenter(Segmenter):
         -------
         self
         """
-        from ..transfer import AugmentConfig, augment, parse_transfer, stitch_like
+        from ..simreal import AugmentConfig, augment, stitch_like
 
         self._validate()
         opts = set(parse_transfer(self.transfer))
@@ -1208,7 +1218,7 @@ class NeuralSegmenter(Segmenter):
             idx,
             n_tasks=int(n_stitched or self.stitched_n),
             seed=self.seed,
-            options=opts,
+            options=[o for o in opts if o in STITCH_OPTIONS],
             dt=dt_use,
             position_columns=POSITION_COLUMNS,
         )

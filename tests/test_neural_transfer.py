@@ -1,57 +1,14 @@
-"""probseg.transfer: recording statistics, augmentation, stitched look-alike tasks,
-and the neural detector's recordings pipeline (fit_recordings, calibrate)."""
+"""The neural detector's recordings pipeline: fit_recordings, calibrate, decoding, ensembles."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
+from recording_fixtures import DT, make_recording
 
 from probseg.recordings import Recording, RecordingSet
-from probseg.transfer import (
-    AugmentConfig,
-    augment,
-    parse_transfer,
-    recording_statistics,
-    stitch_like,
-    trim_rests,
-)
-
-DT = 0.02
-
-
-def _min_jerk(a, b, n):
-    s = np.linspace(0.0, 1.0, n)[:, None]
-    return a + (b - a) * (10 * s**3 - 15 * s**4 + 6 * s**5)
-
-
-def _recording(i, rng, noise=1e-4, head=30, tail=20, extra_label=None, park=None):
-    """Rest, reach, oscillation, retract, rest: three labels like a wiping task."""
-    home = np.array([0.5, 0.0, 0.4]) + 0.01 * rng.standard_normal(3)
-    table = np.array([0.6, 0.1, 0.1]) + 0.01 * rng.standard_normal(3)
-    n_osc = int(rng.integers(100, 140))
-    t = np.arange(n_osc) * DT
-    f = rng.uniform(0.9, 1.1)
-    osc = table + 0.05 * np.stack(
-        [np.sin(2 * np.pi * f * t), 1 - np.cos(2 * np.pi * f * t), 0 * t], axis=1
-    )
-    reach = _min_jerk(home, table, int(rng.integers(50, 70)))
-    end = home if park is None else home + np.asarray(park)
-    back = _min_jerk(osc[-1], end, int(rng.integers(50, 70)))
-    parts = [np.repeat(home[None], head, 0), reach, osc, back, np.repeat(end[None], tail, 0)]
-    x = np.concatenate(parts)
-    x = x + noise * rng.standard_normal(x.shape)
-    b = [head + len(reach), head + len(reach) + n_osc]
-    labels = ["reach", "wipe", "retract"]
-    if extra_label is not None:
-        b.append(len(x) - tail)
-        labels.append(extra_label)
-    return Recording.from_boundaries(f"rec{i}", x, b, labels, group=f"g{i}")
-
-
-@pytest.fixture(scope="module")
-def recset():
-    rng = np.random.default_rng(5)
-    return RecordingSet([_recording(i, rng) for i in range(4)], DT, "cartesian", ["x", "y", "z"])
+from probseg.segmenters.neural import parse_transfer
+from probseg.simreal import stitch_like
 
 
 def test_parse_transfer():
@@ -70,246 +27,6 @@ def test_parse_transfer():
     assert parse_transfer("calibrate, stats") == ("stats", "calibrate")
     with pytest.raises(ValueError, match="'warp' is unknown"):
         parse_transfer("stats,warp")
-
-
-def test_trim_rests_finds_head_and_tail():
-    rng = np.random.default_rng(0)
-    x = np.concatenate(
-        [np.zeros((40, 3)), _min_jerk(np.zeros(3), np.ones(3), 100), np.ones((25, 3))]
-    )
-    x = x + 1e-6 * rng.standard_normal(x.shape)
-    h, t = trim_rests(x, min_keep=10)
-    # the min-jerk profile starts and ends slowly: the rests are found to within
-    # the few slow samples of the movement
-    assert 40 <= h <= 52 and 25 <= t <= 37
-    # never more than the data allows
-    h, t = trim_rests(np.zeros((30, 2)), min_keep=10)
-    assert 30 - h - t >= 10
-
-
-def test_statistics_measure_noise_rests_and_sequences(recset):
-    st = recording_statistics(recset, [0, 1, 2])
-    assert st.sequences == [["reach", "wipe", "retract"]] * 3
-    assert set(st.durations) == {"reach", "wipe", "retract"}
-    assert all(len(v) == 3 for v in st.durations.values())
-    # white noise of 1e-4 per axis
-    assert 0.85e-4 < st.noise < 1.15e-4
-    assert np.all(st.head_rests >= 28) and np.all(st.head_rests <= 40)
-    with pytest.raises(ValueError, match="indices is empty"):
-        recording_statistics(recset, [])
-
-
-def test_augment_identity_and_exact_speed_change():
-    rng = np.random.default_rng(1)
-    x = np.cumsum(rng.standard_normal((200, 3)), axis=0)
-    b = np.array([50, 120])
-    ident = AugmentConfig(
-        warp=0, speed=(1, 1), amplitude=(1, 1), rotation_deg=0, tilt_deg=0, offset=0, noise=0
-    )
-    y, nb = augment(x, b, ident, np.random.default_rng(0))
-    np.testing.assert_allclose(y, x, atol=1e-12)
-    np.testing.assert_array_equal(nb, b)
-    # twice as fast: half the samples, boundaries at half the index, same path
-    fast = AugmentConfig(
-        warp=0, speed=(2, 2), amplitude=(1, 1), rotation_deg=0, tilt_deg=0, offset=0
-    )
-    y, nb = augment(x, b, fast, np.random.default_rng(0))
-    assert len(y) == 100
-    np.testing.assert_array_equal(nb, b // 2)
-    np.testing.assert_allclose(y, x[::2], atol=1e-9)
-
-
-def test_augment_keeps_segments_and_their_content():
-    rng = np.random.default_rng(2)
-    # piecewise-constant signal: the value says which segment a sample is in
-    b = np.array([60, 61, 150])
-    x = np.repeat(np.arange(4.0), np.diff(np.concatenate([[0], b, [220]])))[:, None] * np.ones(3)
-    cfg = AugmentConfig(
-        warp=0.3, speed=(0.7, 1.4), amplitude=(1, 1), rotation_deg=0, tilt_deg=0, offset=0
-    )
-    for _ in range(20):
-        y, nb = augment(x, b, cfg, rng)
-        assert len(nb) == len(b) and np.all(np.diff(nb) >= 1)
-        edges = np.concatenate([[0], nb, [len(y)]])
-        for k in range(len(nb) + 1):
-            mid = (edges[k] + edges[k + 1]) // 2
-            if edges[k + 1] - edges[k] > 2:
-                assert abs(y[mid, 0] - k) < 1e-9
-    with pytest.raises(ValueError, match="speed"):
-        augment(x, b, AugmentConfig(speed=(2, 1)), rng)
-
-
-def test_augment_rotation_is_rigid_about_the_vertical():
-    rng = np.random.default_rng(3)
-    x = rng.standard_normal((80, 3))
-    cfg = AugmentConfig(
-        warp=0, speed=(1, 1), amplitude=(1, 1), rotation_deg=30, tilt_deg=0, offset=0
-    )
-    y, _ = augment(x, np.array([40]), cfg, rng)
-    xc, yc = x - x.mean(0), y - y.mean(0)
-    np.testing.assert_allclose(np.linalg.norm(yc[:, :2], axis=1), np.linalg.norm(xc[:, :2], axis=1))
-    np.testing.assert_allclose(yc[:, 2], xc[:, 2], atol=1e-12)
-    # a tilt is rigid too: all pairwise distances are kept
-    cfg = AugmentConfig(warp=0, speed=(1, 1), amplitude=(1, 1), rotation_deg=0, tilt_deg=40)
-    cfg.offset = 0.0
-    y, _ = augment(x, np.array([40]), cfg, rng)
-    dx = np.linalg.norm(x[:, None] - x[None], axis=-1)
-    dy = np.linalg.norm(y[:, None] - y[None], axis=-1)
-    np.testing.assert_allclose(dy, dx, atol=1e-9)
-    assert not np.allclose(y[:, 2] - y[:, 2].mean(), xc[:, 2])
-
-
-@pytest.mark.parametrize(
-    "options", ["none", "stats", "stats,rest,augment", "stats,template,smooth,rest,augment"]
-)
-def test_stitch_like_follows_the_training_recordings(recset, options):
-    out = stitch_like(recset, [0, 1, 2], n_tasks=12, seed=3, options=options, n_basis=12)
-    assert len(out.X) == len(out.boundaries) == len(out.labels) == 12
-    for x, b, lab in zip(out.X, out.boundaries, out.labels, strict=True):
-        assert x.shape[1] == 3 and np.isfinite(x).all()
-        assert len(lab) == len(b) + 1
-        assert np.all(np.diff(b) > 0) and b[0] > 0 and b[-1] < len(x)
-        if "stats" in options:
-            assert lab == ["reach", "wipe", "retract"]
-    again = stitch_like(recset, [0, 1, 2], n_tasks=12, seed=3, options=options, n_basis=12)
-    for a, c in zip(out.X, again.X, strict=True):
-        np.testing.assert_array_equal(a, c)
-    if "rest" in options:
-        # rests put back at the start: the first samples barely move
-        sp = np.linalg.norm(np.diff(out.X[0][:10], axis=0), axis=1)
-        assert sp.max() < 0.002
-
-
-def test_stitch_like_reads_only_the_training_side(recset):
-    rng = np.random.default_rng(9)
-    held = _recording(9, rng, extra_label="only_here")
-    rs = RecordingSet(list(recset.recordings[:3]) + [held], DT, "cartesian", ["x", "y", "z"])
-    out = stitch_like(rs, [0, 1, 2], n_tasks=10, seed=0, options="stats", n_basis=12)
-    assert {s for lab in out.labels for s in lab} == {"reach", "wipe", "retract"}
-    assert out.library.names == ["reach", "retract", "wipe"]
-    with pytest.raises(ValueError, match="indices is empty"):
-        stitch_like(rs, [], n_tasks=3)
-
-
-def test_stitch_like_drops_labels_with_one_segment(recset):
-    rng = np.random.default_rng(11)
-    recs = [_recording(i, rng, extra_label="rare" if i == 0 else None) for i in range(3)]
-    rs = RecordingSet(recs, DT, "cartesian", ["x", "y", "z"])
-    with pytest.warns(UserWarning, match="'rare'"):
-        out = stitch_like(rs, n_tasks=5, seed=0, options="stats", n_basis=12)
-    assert "rare" not in out.library.names
-    assert all("rare" not in lab for lab in out.labels)
-
-
-def _velocity_jumps(out):
-    """Largest per-sample velocity change across each boundary, over the typical one."""
-    rel = []
-    for x, b in zip(out.X, out.boundaries, strict=True):
-        v = np.diff(x, axis=0)
-        acc = np.linalg.norm(np.diff(v, axis=0), axis=1)
-        typical = np.median(acc[acc > 0])
-        for bb in b:
-            rel.append(np.linalg.norm(v[bb] - v[bb - 1]) / typical)
-    return np.asarray(rel)
-
-
-def test_smooth_junctions_are_continuous_in_velocity(recset):
-    kw = dict(n_tasks=10, seed=2, n_basis=12)
-    plain = stitch_like(recset, [0, 1, 2], options="stats", **kw)
-    smooth = stitch_like(recset, [0, 1, 2], options="stats,smooth", **kw)
-    jp, js = _velocity_jumps(plain), _velocity_jumps(smooth)
-    # position-only junctions kink the velocity; smooth ones change it no more
-    # than a few ordinary steps do
-    assert np.median(jp) > 5
-    assert js.max() < 2 and np.median(js) < 0.2 * np.median(jp)
-    for x in smooth.X:
-        v = np.linalg.norm(np.diff(x, axis=0), axis=1)
-        # starts from and ends at rest
-        assert v[0] < 0.1 * v.max() and v[-1] < 0.1 * v.max()
-
-
-def test_template_durations_follow_one_training_recording(recset, monkeypatch):
-    import probseg.transfer as tr
-
-    base = np.array(
-        [[e - s for s, e, _ in recset.recordings[i].segments] for i in range(3)], dtype=float
-    )
-    # without jitter every task has exactly the durations of one training recording
-    monkeypatch.setattr(tr, "TEMPLATE_TEMPO_SIGMA", 0.0)
-    monkeypatch.setattr(tr, "TEMPLATE_SEGMENT_SIGMA", 0.0)
-    out = stitch_like(recset, [0, 1, 2], n_tasks=12, seed=4, options="stats,template", n_basis=12)
-    seen = set()
-    for x, b in zip(out.X, out.boundaries, strict=True):
-        d = np.diff(np.concatenate([[0], b, [len(x)]]))
-        hit = np.flatnonzero((np.abs(base - d[None]) <= 1).all(axis=1))
-        assert len(hit) >= 1, (d, base)
-        seen.add(int(hit[0]))
-    assert len(seen) >= 2
-    # with the default jitter: one tempo per task, so the durations of a task
-    # stretch together
-    monkeypatch.undo()
-    out = stitch_like(recset, [0, 1, 2], n_tasks=40, seed=4, options="stats,template", n_basis=12)
-    r = []
-    for x, b in zip(out.X, out.boundaries, strict=True):
-        d = np.diff(np.concatenate([[0], b, [len(x)]]))
-        r.append(np.log(d[None] / base)[np.argmin(np.abs(np.log(d[None] / base)).sum(axis=1))])
-    r = np.asarray(r)
-    c = np.corrcoef(r[:, 0], r[:, 1])[0, 1]
-    assert c > 0.2
-
-
-@pytest.mark.parametrize("opts", ["stats,template,smooth", "stats,template"])
-def test_template_renders_a_phase_too_short_for_its_promp_as_a_hold(opts):
-    rng = np.random.default_rng(12)
-    recs = [_recording(i, rng, extra_label="reach", tail=6) for i in range(3)]
-    rs = RecordingSet(recs, DT, "cartesian", ["x", "y", "z"])
-    out = stitch_like(rs, n_tasks=6, seed=1, options=opts, n_basis=12)
-    for x, b, lab in zip(out.X, out.boundaries, out.labels, strict=True):
-        assert lab == ["reach", "wipe", "retract", "reach"] and len(b) == 3
-        tail = x[b[-1] :]
-        assert len(tail) < 12  # as short as in the recordings, not stretched to a ProMP
-        assert np.abs(tail - tail[0]).max() < 1e-12  # a hold
-        # at the end of the retract, without a jump
-        step = np.linalg.norm(np.diff(x, axis=0), axis=1)
-        assert np.linalg.norm(tail[0] - x[b[-1] - 1]) <= 2 * np.median(step) + 1e-12
-
-
-def test_holds_are_inserted_where_their_segments_are():
-    from probseg.transfer import _with_holds
-
-    def sample(seq, durs):  # one ramp per segment, value = segment label
-        x = np.concatenate(
-            [
-                np.full((d, 1), float(k)) + np.arange(d)[:, None]
-                for k, d in zip(seq, durs, strict=True)
-            ]
-        )
-        return x, np.cumsum(durs)[:-1]
-
-    x, b = _with_holds(sample, [3, 5, 7, 9], [-2, 4, -3, 5])
-    np.testing.assert_array_equal(b, [2, 6, 9])
-    assert x[:2, 0].tolist() == [5.0, 5.0]  # a first hold takes the task's first sample
-    assert x[2:6, 0].tolist() == [5.0, 6.0, 7.0, 8.0]
-    assert x[6:9, 0].tolist() == [8.0, 8.0, 8.0]  # the last sample before it
-    assert x[9:, 0].tolist() == [9.0, 10.0, 11.0, 12.0, 13.0]
-    same = _with_holds(sample, [1, 2], [3, 4])
-    np.testing.assert_array_equal(same[1], [3])
-    with pytest.raises(ValueError, match="not a hold"):
-        _with_holds(sample, [1, 2], [-3, -4])
-
-
-def test_moving_durations_leave_out_the_rests(recset):
-    from probseg.transfer import _moving_durations
-
-    with_rest = _moving_durations(recset, [0, 1], rest=True)
-    without = _moving_durations(recset, [0, 1], rest=False)
-    for (q1, d1), (q2, d2) in zip(
-        with_rest["per_recording"], without["per_recording"], strict=True
-    ):
-        assert q1 == q2 == ["reach", "wipe", "retract"]
-        assert d1[1] == d2[1]
-        # the fixture rests 30 samples before and 20 after moving
-        assert 22 <= d2[0] - d1[0] <= 34 and 12 <= d2[2] - d1[2] <= 24
 
 
 TINY = {
@@ -388,7 +105,7 @@ def test_neural_fit_recordings_bad_input(recset):
     # every training recording holds a label of its own, too rare for the library
     rng = np.random.default_rng(3)
     odd = RecordingSet(
-        [_recording(i, rng, extra_label=f"rare{i}") for i in range(3)],
+        [make_recording(i, rng, extra_label=f"rare{i}") for i in range(3)],
         DT,
         "cartesian",
         ["x", "y", "z"],
@@ -588,104 +305,6 @@ def test_transfer_benchmark_end_to_end_and_resume(tmp_path, recset, capsys):
     assert bench.main(args[:-4] + ["--variants", "nonsense"]) == 2
 
 
-def test_stitch_like_without_stats_allows_every_transition_when_the_graph_is_stuck():
-    # the retract ends far from where any phase starts: Algorithm 1's graph
-    # has no successor for it, so the walk falls back to every transition
-    rng = np.random.default_rng(12)
-    recs = [_recording(i, rng, park=[0.0, 0.8, 0.0]) for i in range(3)]
-    rs = RecordingSet(recs, DT, "cartesian", ["x", "y", "z"])
-    with pytest.warns(UserWarning, match="every transition is allowed"):
-        out = stitch_like(rs, n_tasks=6, seed=0, options="none", n_basis=12)
-    assert out.library.transitions.all()
-    # with the recordings' own sequences the graph is not needed at all
-    out = stitch_like(rs, n_tasks=6, seed=0, options="stats", n_basis=12)
-    assert all(lab == ["reach", "wipe", "retract"] for lab in out.labels)
-
-
-# ------------------------------------------------- extra signals (a force)
-def _with_force(rec, rng, level=20.0, noise=0.05):
-    """The recording plus one force column: ``level`` while wiping, ramps of 10 samples."""
-    n = rec.n_steps
-    b = rec.boundaries
-    f = np.zeros(n)
-    f[b[0] : b[1]] = level
-    f = np.convolve(np.pad(f, 5, mode="edge"), np.ones(11) / 11, mode="valid")
-    f = f + noise * rng.standard_normal(n)
-    return Recording(rec.name, np.hstack([rec.data, f[:, None]]), rec.segments, group=rec.group)
-
-
-@pytest.fixture(scope="module")
-def recset_force(recset):
-    rng = np.random.default_rng(9)
-    return RecordingSet(
-        [_with_force(r, rng) for r in recset.recordings], DT, "cartesian", ["x", "y", "z", "f"]
-    )
-
-
-def test_statistics_measure_rests_on_positions_and_noise_per_column(recset, recset_force):
-    plain = recording_statistics(recset, [0, 1, 2])
-    st = recording_statistics(recset_force, [0, 1, 2], position_columns=3)
-    # the rests are those of the positions alone, the force noise does not hide them
-    np.testing.assert_array_equal(st.head_rests, plain.head_rests)
-    np.testing.assert_array_equal(st.tail_rests, plain.tail_rests)
-    assert st.noise == pytest.approx(plain.noise)
-    # one noise level per column: 1e-4 for the positions, 0.05 for the force
-    assert st.noise_columns.shape == (4,)
-    # (one axis has some 150 rest samples: about 13 % spread per axis)
-    assert np.all((st.noise_columns[:3] > 0.65e-4) & (st.noise_columns[:3] < 1.35e-4))
-    assert 0.035 < st.noise_columns[3] < 0.065
-    np.testing.assert_array_equal(st.noise_level, st.noise_columns)
-    # without extra columns nothing changes: one noise level for all
-    assert plain.noise_columns is None and plain.noise_level == plain.noise
-    # read as four positions, the force's ramps and noise spoil the rests and the noise
-    naive = recording_statistics(recset_force, [0, 1, 2])
-    assert not np.array_equal(naive.head_rests, plain.head_rests)
-    assert naive.noise > 10 * plain.noise
-
-
-def test_augment_moves_the_positions_and_leaves_the_extra_signals():
-    rng = np.random.default_rng(4)
-    x = rng.standard_normal((90, 5))
-    cfg = AugmentConfig(warp=0, speed=(1, 1), amplitude=(1, 1), rotation_deg=30, tilt_deg=40)
-    y, _ = augment(x, np.array([40]), cfg, rng, position_columns=3)
-    # the extra columns keep their values; the positions move rigidly
-    np.testing.assert_allclose(y[:, 3:], x[:, 3:], atol=1e-12)
-    dx = np.linalg.norm(x[:, None, :3] - x[None, :, :3], axis=-1)
-    dy = np.linalg.norm(y[:, None, :3] - y[None, :, :3], axis=-1)
-    np.testing.assert_allclose(dy, dx, atol=1e-9)
-    assert not np.allclose(y[:, :3], x[:, :3])
-    # noise per column: none on the positions, some on the force
-    quiet = AugmentConfig(
-        warp=0,
-        speed=(1, 1),
-        amplitude=(1, 1),
-        rotation_deg=0,
-        tilt_deg=0,
-        offset=0,
-        noise=np.array([0, 0, 0, 0.5, 0.5]),
-    )
-    y, _ = augment(x, np.array([40]), quiet, rng, position_columns=3)
-    np.testing.assert_allclose(y[:, :3], x[:, :3], atol=1e-12)
-    assert 0.4 < np.std(y[:, 3:] - x[:, 3:]) < 0.6
-    with pytest.raises(ValueError, match="cfg.noise has 2 values; x has 5 columns"):
-        augment(x, np.array([40]), AugmentConfig(noise=np.array([0.1, 0.1])), rng)
-    with pytest.raises(ValueError, match="position_columns must lie in 0..5"):
-        augment(x, np.array([40]), AugmentConfig(), rng, position_columns=6)
-    with pytest.raises(ValueError, match="noise must be >= 0"):
-        AugmentConfig(noise=np.array([0.1, -1.0])).validate()
-
-
-def test_stitched_tasks_carry_the_extra_signal(recset_force):
-    opts = "stats,template,smooth,rest,augment"
-    res = stitch_like(recset_force, [0, 1, 2], n_tasks=6, options=opts, position_columns=3)
-    for x, b, lab in zip(res.X, res.boundaries, res.labels, strict=True):
-        assert x.shape[1] == 4 and lab == ["reach", "wipe", "retract"]
-        edges = np.concatenate([[0], b, [len(x)]])
-        f = [np.median(x[s:e, 3]) for s, e in zip(edges[:-1], edges[1:], strict=True)]
-        # the force of the library's ProMPs: high while wiping, near zero else
-        assert f[1] > 12 and abs(f[0]) < 4 and abs(f[2]) < 4
-
-
 def test_neural_detector_reads_an_extra_signal(recset_force, tmp_path):
     from probseg.segmenters.neural import NeuralSegmenter, features, n_features
 
@@ -776,58 +395,6 @@ def test_duration_prior_decoding_in_blocks_is_the_same(monkeypatch):
     assert len(whole[0]) in (2, 3)
 
 
-def test_stats_durations_are_capped_at_the_longest_seen(recset, monkeypatch):
-    import probseg.transfer as tr
-
-    seen = tr.recording_statistics(recset, [0, 1, 2]).durations
-    monkeypatch.setattr(tr, "STATS_MAX_FACTOR", 1.0)
-    res = tr.stitch_like(recset, [0, 1, 2], n_tasks=40, options="stats", seed=3)
-    got = {lab: [] for lab in seen}
-    for x, b, labs in zip(res.X, res.boundaries, res.labels, strict=True):
-        for lab, d in zip(labs, np.diff(np.concatenate([[0], b, [len(x)]])), strict=True):
-            got[lab].append(d)
-    for lab, d in got.items():
-        assert max(d) <= seen[lab].max()
-    # the cap binds: a log-normal fitted to three durations draws above their
-    # maximum now and then
-    monkeypatch.setattr(tr, "STATS_MAX_FACTOR", 1e9)
-    free = tr.stitch_like(recset, [0, 1, 2], n_tasks=40, options="stats", seed=3)
-    longest = max(
-        d
-        for x, b in zip(free.X, free.boundaries, strict=True)
-        for d in np.diff(np.concatenate([[0], b, [len(x)]]))
-    )
-    assert longest > max(v.max() for v in seen.values())
-
-
-def test_smooth_ties_the_velocity_of_the_positions_only(recset_force, monkeypatch):
-    import probseg.promp as pm
-
-    seen = []
-    real = pm.ProMP.condition
-
-    def spy(self, vias):
-        seen.extend(v.dofs for v in vias if v.kind == "velocity")
-        return real(self, vias)
-
-    monkeypatch.setattr(pm.ProMP, "condition", spy)
-    kw = dict(n_tasks=4, seed=2, n_basis=12, options="stats,smooth")
-    free = stitch_like(recset_force, [0, 1, 2], position_columns=3, **kw)
-    # every velocity via-point observes x y z and leaves the force free
-    assert seen and all(d == (0, 1, 2) for d in seen)
-    seen.clear()
-    stitch_like(recset_force, [0, 1, 2], **kw)
-    assert seen and all(d is None for d in seen)
-    # the positions still join smoothly, and the force is continuous in value
-    sub = type(free)([x[:, :3] for x in free.X], free.boundaries, free.labels, None, None)
-    assert _velocity_jumps(sub).max() < 2
-    for x, b in zip(free.X, free.boundaries, strict=True):
-        step = np.abs(np.diff(x[:, 3]))
-        inner = np.delete(step, b - 1)
-        # no jump: a junction moves the force no more than the steepest ramp does
-        assert np.all(step[b - 1] <= 1.5 * inner.max())
-
-
 def test_transfer_benchmark_selects_on_the_training_groups(tmp_path, recset):
     import json
 
@@ -836,7 +403,7 @@ def test_transfer_benchmark_selects_on_the_training_groups(tmp_path, recset):
 
     # six recordings in three groups: every inner training side keeps two
     rng = np.random.default_rng(21)
-    recs = [_recording(i, rng) for i in range(6)]
+    recs = [make_recording(i, rng) for i in range(6)]
     recs = [Recording(r.name, r.data, r.segments, group=f"g{i // 2}") for i, r in enumerate(recs)]
     folder = tmp_path / "recs"
     save_recordings(folder, recs, dt=DT, dof_names=["x", "y", "z"])
@@ -988,36 +555,6 @@ def test_ensemble_bad_settings(recset, ensemble, match):
 
     with pytest.raises(ValueError, match=match):
         NeuralSegmenter(ensemble=ensemble, **TINY).fit_recordings(recset, [0, 1, 2])
-
-
-def test_base_fit_recordings_tells_stitching_which_columns_are_positions(recset_force, monkeypatch):
-    import probseg.transfer as tr
-    from probseg.segmenters.base import Segmenter
-
-    seen = []
-    real = tr.stitch_like
-
-    def spy(*args, **kwargs):
-        seen.append(kwargs.get("position_columns"))
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(tr, "stitch_like", spy)
-
-    class Fits(Segmenter):
-        trains_on_stitched = True
-
-        def _fit(self, X, boundaries, labels, dt):
-            self.width_ = X[0].shape[1]
-
-        def _predict(self, X, dt):
-            return [np.array([], dtype=np.int64) for _ in X]
-
-    class FitsPositions(Fits):
-        position_columns = 3
-
-    assert Fits().fit_recordings(recset_force, [0, 1, 2], n_stitched=3).width_ == 4
-    assert FitsPositions().fit_recordings(recset_force, [0, 1, 2], n_stitched=3).width_ == 4
-    assert seen == [None, 3]
 
 
 def _force_vector(recset_force, normal):
