@@ -351,3 +351,22 @@ def test_compare_real_resumes_finished_folds(tmp_path, toy_library, spy_module, 
     assert fits() == 7
     assert compare.main(args + ["--fresh"]) == 0
     assert fits() == 10
+
+
+def test_compare_runs_as_a_module():
+    """``python -m benchmarks.compare`` (the package's ``__main__``) with its full help."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(compare.__file__).resolve().parents[2]
+    done = subprocess.run(
+        [sys.executable, "-m", "benchmarks.compare", "--help"],
+        cwd=root,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "--real PATH" in done.stdout and "--fresh" in done.stdout
+    assert "leave-one-group-out" in done.stdout  # the package docstring

@@ -1,0 +1,216 @@
+"""``python -m benchmarks.compare``: every segmenter on the same data, one table.
+
+What it does
+------------
+1. **Data.** From a primitive library (``--library``, default ``sandwich``) it
+   stitches a training set of ``--n-train`` tasks and a test set of
+   ``--n-test`` tasks for every boundary regime of ``--regime`` (``rest``,
+   ``blend`` or ``both``; test sets are named ``LIBRARY-REGIME``, e.g.
+   ``sandwich-rest``), with Cartesian sensor noise ``--noise``. The training
+   set uses the stitch seed ``2 * seed`` and the test set ``2 * seed + 1``, so
+   they never share tasks. Every set is cached in ``--cache``
+   (default ``data_cache/``) under a name holding a hash of the library, the
+   size, the seed, the regime, the noise, the other generator settings and
+   the probseg version (and of the generator's source files); a later run
+   with the same settings loads it.
+2. **Segmenters.** Every selected segmenter (``--segmenters``: registered
+   names, ``module:Class`` paths, or the groups ``default``, ``all`` and
+   ``ruptures`` = kernelcpd,pelt) is built with its default settings (plus
+   ``--param``), fitted on the training set of a regime and timed with
+   ``time.perf_counter``. The default set is every registered segmenter that
+   can be imported and does not declare ``slow = True`` (ClaSP does: it runs
+   when named).
+3. **Scores.** The test sets are predicted (timed, per trajectory) and scored
+   with :mod:`probseg.metrics`: micro-averaged precision, recall and
+   neighbourhood F at the headline margin ``--margin`` (0.1 s, the headline
+   everywhere in probseg) and at 0.05, 0.25 and 0.5 s, plus, where a
+   segmenter provides them, its number of primitives (``n_primitives_``) and
+   the adjusted Rand index of its segment labels (``label_ari``).
+
+Other test data
+---------------
+``--test-data PATH`` (repeatable) scores any saved
+:class:`~probseg.data.SegmentationDataset` with the models trained on the
+generated training set(s); ``--n-test 0`` leaves the generated test sets out.
+
+``--real PATH`` (repeatable) runs a folder of labelled recordings by
+leave-one-group-out cross-validation instead of the generated data. Such a
+folder (:mod:`probseg.recordings`) holds ``meta.json`` (the sampling period
+``dt``, the DoF names and, optionally, a group and an own ``dt`` per
+recording) and, for every recording ``NAME``, ``NAME.csv`` (a header row of
+DoF names, one row per sample) and ``NAME.segments.json`` (its labelled
+segments). The groups of ``meta.json`` are held out together, one recording
+at a time when no groups are given, or the groups come from ``--group-by
+REGEX`` on the file names. In every fold each segmenter gets the training
+recordings only (resampled to the folder's ``dt`` where a recording has its
+own rate) through ``Segmenter.fit_recordings``: classic detectors tune their
+settings on them, the EM learner fits on them, and a segmenter that declares
+``trains_on_stitched = True`` (the neural detector) trains on tasks stitched
+from a library of their labelled segments (``--stitched-n``, default the
+segmenter's own setting, e.g. ``neural.stitched_n``), with the options of
+its ``transfer`` setting (:mod:`probseg.transfer`).
+Every test recording is predicted at its own ``dt``; scores are
+micro-averaged over the test recordings of all folds, each with its own
+``dt``. ``fit_s`` is the mean time per fold (library and stitching
+included).
+
+Margins
+-------
+Data with a ``dt``: margins in seconds, converted per trajectory as
+``floor(seconds / dt + 1e-9)`` samples. Data without a ``dt``: margins in
+samples, by default 2 % (the headline) and 4 % of the median ground-truth
+segment length of that data set (rounded, at least one sample);
+``--margin-samples K`` sets the headline instead.
+
+Outputs (in ``--out``, default ``results/``)
+--------------------------------------------
+``compare.csv``
+    Long form, one row per segmenter, training set, test set and margin:
+    ``segmenter, spec, train_set, test_set, n_test, margin_s, margin_samples,
+    headline, precision, recall, f, tp, fp, fn, macro_f, fit_s,
+    predict_s_per_traj, n_primitives, label_ari, error``.
+``compare.md``
+    The settings (threads included) and the table at the headline margin.
+``compare_f_vs_margin.png``
+    F against the margin for every segmenter, one panel per test set.
+``real_folds.jsonl``
+    ``--real``: one line per finished (segmenter, folder, fold) with its
+    predictions and times. A rerun with the same data, segmenter settings
+    and code (a hash of the ``probseg`` and ``baselines`` sources) takes
+    those folds from it, so a long comparison that was interrupted resumes;
+    ``--fresh`` fits every fold again.
+``dataset_summary.json``, ``dataset_preview.png``
+    The first training set and a plot of a few of its tasks. ``--preview``
+    writes only these (no comparison).
+"""
+
+from __future__ import annotations
+
+import os
+
+# BLAS and OpenMP libraries read their thread counts when numpy is first
+# imported: one thread each unless the caller chose, set before any module of
+# the package imports numpy.
+for _k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_k, "1")
+
+# The modules, each importing only those listed before it:
+#   segmenters  --segmenters and --param: which segmenters, with which settings
+#   data        stitched training and test sets, their cache, TestSet
+#   scoring     margins, the long-form rows, Result
+#   fitting     fitting and predicting one segmenter, timed, failures caught
+#   generated   the comparison on generated data
+#   real        leave-one-group-out cross-validation on labelled recordings
+#   report      console table, compare.csv, compare.md, plots
+#   cli         the options and main
+from benchmarks.compare import cli  # noqa: E402
+from benchmarks.compare.cli import DEFAULT_N_TEST, DEFAULT_N_TRAIN, preview  # noqa: E402
+from benchmarks.compare.data import (  # noqa: E402
+    TestSet,
+    cache_path,
+    generated_set,
+    generator_code_id,
+    library_id,
+    library_name,
+    regimes_of,
+)
+from benchmarks.compare.fitting import (  # noqa: E402
+    PREDICT_CHUNK,
+    describe_failure,
+    fit_timed,
+    n_primitives_of,
+    predict_labels_of,
+    predict_timed,
+)
+from benchmarks.compare.generated import run_generated, run_on_trained  # noqa: E402
+from benchmarks.compare.real import FOLDS_LOG, run_real, segmenter_code_id  # noqa: E402
+from benchmarks.compare.report import (  # noqa: E402
+    headline_table,
+    plot_curves,
+    plot_tasks,
+    print_table,
+    write_csv,
+    write_md,
+    write_preview,
+)
+from benchmarks.compare.scoring import (  # noqa: E402
+    CSV_COLUMNS,
+    CURVE_MARGINS_S,
+    EXTRA_MARGINS_S,
+    HEADLINE_MARGIN_S,
+    NO_DT_FRACTIONS,
+    Margins,
+    Result,
+    curve_of,
+    error_rows,
+    score_rows,
+)
+from benchmarks.compare.segmenters import (  # noqa: E402
+    GROUPS,
+    Entry,
+    default_segmenters,
+    parse_params,
+    resolve_segmenters,
+)
+
+
+def build_parser():
+    """The command line, with this docstring as its ``--help`` description."""
+    return cli.build_parser(__doc__)
+
+
+def main(argv=None) -> int:
+    """``python -m benchmarks.compare`` with the arguments ``argv`` (default ``sys.argv[1:]``).
+
+    Returns the exit status: 0, or 2 for a usage error.
+    """
+    return cli.main(argv, description=__doc__)
+
+
+__all__ = [
+    "CSV_COLUMNS",
+    "CURVE_MARGINS_S",
+    "DEFAULT_N_TEST",
+    "DEFAULT_N_TRAIN",
+    "EXTRA_MARGINS_S",
+    "FOLDS_LOG",
+    "GROUPS",
+    "HEADLINE_MARGIN_S",
+    "NO_DT_FRACTIONS",
+    "PREDICT_CHUNK",
+    "Entry",
+    "Margins",
+    "Result",
+    "TestSet",
+    "build_parser",
+    "cache_path",
+    "curve_of",
+    "default_segmenters",
+    "describe_failure",
+    "error_rows",
+    "fit_timed",
+    "generated_set",
+    "generator_code_id",
+    "headline_table",
+    "library_id",
+    "library_name",
+    "main",
+    "n_primitives_of",
+    "parse_params",
+    "plot_curves",
+    "plot_tasks",
+    "predict_labels_of",
+    "predict_timed",
+    "preview",
+    "print_table",
+    "regimes_of",
+    "resolve_segmenters",
+    "run_generated",
+    "run_on_trained",
+    "run_real",
+    "score_rows",
+    "segmenter_code_id",
+    "write_csv",
+    "write_md",
+    "write_preview",
+]

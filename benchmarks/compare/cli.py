@@ -1,0 +1,192 @@
+"""The command line of ``python -m benchmarks.compare``: options and ``main``.
+
+:func:`main` checks the options, runs the comparison on generated data
+(:mod:`benchmarks.compare.generated`) or on labelled recordings
+(:mod:`benchmarks.compare.real`) and writes the reports
+(:mod:`benchmarks.compare.report`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+from benchmarks.compare.data import regimes_of
+from benchmarks.compare.fitting import set_show_tracebacks
+from benchmarks.compare.generated import run_generated
+from benchmarks.compare.real import FOLDS_LOG, require_folder, run_real
+from benchmarks.compare.report import (
+    headline_table,
+    plot_curves,
+    print_table,
+    write_csv,
+    write_md,
+    write_preview,
+)
+from benchmarks.compare.scoring import HEADLINE_MARGIN_S, Result
+from benchmarks.compare.segmenters import Entry, parse_params, resolve_segmenters
+
+#: default sizes of the generated training and test sets (tasks per regime)
+DEFAULT_N_TRAIN = 500
+DEFAULT_N_TEST = 200
+
+
+class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """The module docstring as it is, and defaults where they say something."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        quiet = action.default is None or action.default is False
+        if not quiet and action.default != argparse.SUPPRESS and "default" not in text:
+            text += " (default: %(default)s)"
+        return text
+
+
+def build_parser(description: str | None = None) -> argparse.ArgumentParser:
+    """The command line of ``python -m benchmarks.compare``; ``description`` heads ``--help``."""
+    ap = argparse.ArgumentParser(
+        prog="python -m benchmarks.compare",
+        description=description,
+        formatter_class=_HelpFormatter,
+    )
+    ap.add_argument(
+        "--segmenters",
+        default=None,
+        help="comma-separated registered names, module:Class paths or groups "
+        "(default, all, ruptures); default: every importable segmenter that is not slow",
+    )
+    ap.add_argument(
+        "--param",
+        action="append",
+        metavar="[SEG.]KEY=VALUE",
+        help="a setting of a segmenter (VALUE as JSON, else a string); repeatable",
+    )
+    ap.add_argument("--library", default="sandwich", help="library spec (see load_library)")
+    ap.add_argument(
+        "--n-train", type=int, default=DEFAULT_N_TRAIN, help="training tasks per regime"
+    )
+    ap.add_argument(
+        "--n-test", type=int, default=DEFAULT_N_TEST, help="test tasks per regime (0: none)"
+    )
+    ap.add_argument(
+        "--regime", choices=["rest", "blend", "both"], default="both", help="boundary regime(s)"
+    )
+    ap.add_argument("--seed", type=int, default=0, help="seed of the data (train 2s, test 2s+1)")
+    ap.add_argument("--noise", type=float, default=0.0, help="Cartesian sensor noise std")
+    ap.add_argument("--margin", type=float, default=HEADLINE_MARGIN_S, help="headline margin [s]")
+    ap.add_argument(
+        "--margin-samples",
+        type=int,
+        default=None,
+        help="headline margin in samples for data without dt (default: 2%% of the median "
+        "segment length)",
+    )
+    ap.add_argument(
+        "--test-data", action="append", metavar="PATH", help="a saved data set to score"
+    )
+    ap.add_argument(
+        "--real", action="append", metavar="PATH", help="a labelled-recordings folder (CV)"
+    )
+    ap.add_argument("--group-by", default=None, metavar="REGEX", help="CV groups from file names")
+    ap.add_argument(
+        "--stitched-n",
+        type=int,
+        default=None,
+        help="tasks stitched per fold for segmenters with trains_on_stitched (--real); "
+        "default: the segmenter's own setting (the neural detector's stitched_n)",
+    )
+    ap.add_argument("--out", default="results", help="output folder")
+    ap.add_argument("--cache", default="data_cache", help="data-set cache folder")
+    ap.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
+    ap.add_argument("--workers", type=int, default=1, help="stitching worker processes")
+    ap.add_argument("--no-progress", action="store_true", help="no progress bars")
+    ap.add_argument(
+        "--fresh",
+        action="store_true",
+        help=f"--real: fit every fold again instead of taking finished ones from OUT/{FOLDS_LOG}",
+    )
+    ap.add_argument(
+        "--traceback", action="store_true", help="print the traceback of a failing segmenter"
+    )
+    ap.add_argument(
+        "--preview", action="store_true", help="only write the data-set summary and preview plot"
+    )
+    return ap
+
+
+def main(argv=None, description: str | None = None) -> int:
+    """Run the comparison with the arguments ``argv`` (default ``sys.argv[1:]``).
+
+    Returns the exit status: 0, or 2 for a usage error (printed to stderr).
+    ``description`` heads ``--help``.
+    """
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = build_parser(description).parse_args(argv)
+    set_show_tracebacks(args.traceback)
+    out = Path(args.out)
+    t_start = time.perf_counter()
+    try:
+        if args.n_train < 1 or args.n_test < 0:
+            raise ValueError("--n-train must be >= 1 and --n-test >= 0")
+        if args.preview:
+            return preview(args, out)
+        specs = resolve_segmenters(args.segmenters)
+        params = parse_params(args.param, specs)
+        entries = [Entry(s, s, params[s]) for s in specs]
+        for e in entries:
+            e.cls  # noqa: B018 - fail early on an unknown name
+        for p in args.real or []:
+            require_folder(p)
+        result = Result()
+        out.mkdir(parents=True, exist_ok=True)
+        if args.real:
+            for p in args.real:
+                run_real(args, p, entries, result, out)
+        else:
+            summary = run_generated(args, entries, result, out)
+            if summary:
+                write_preview(summary["train"], out)
+    except (ValueError, KeyError, FileNotFoundError) as exc:
+        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
+        print(f"benchmarks.compare: error: {msg}", file=sys.stderr)
+        return 2
+    seconds = time.perf_counter() - t_start
+    header, body = headline_table(result.rows)
+    print()
+    print_table(header, body)
+    write_csv(result.rows, out / "compare.csv")
+    write_md(args, argv, header, body, result, seconds, out / "compare.md")
+    plot_curves(result, out / "compare_f_vs_margin.png", args.margin)
+    for e in result.errors:
+        print(f"error: {e}", file=sys.stderr)
+    print(
+        f"\n{len(result.rows)} rows in {out / 'compare.csv'}; {out / 'compare.md'}; "
+        f"{out / 'compare_f_vs_margin.png'} ({seconds:.1f} s, OMP_NUM_THREADS="
+        f"{os.environ.get('OMP_NUM_THREADS')})"
+    )
+    return 0
+
+
+def preview(args, out: Path) -> int:
+    """``--preview``: stitch the first training set, write its summary and plot only."""
+    from probseg.library import load_library
+    from probseg.stitch import StitchConfig, stitch
+
+    t0 = time.perf_counter()
+    lib = load_library(args.library)
+    regime = regimes_of(args.regime)[0]
+    ds = stitch(
+        lib,
+        args.n_train,
+        seed=args.seed,
+        config=StitchConfig(regime=regime, noise=args.noise),
+        progress=not args.no_progress,
+    )
+    write_preview(ds, out, lib.summary(), time.perf_counter() - t0)
+    print(json.dumps(ds.summary(), indent=1, default=str))
+    print(f"wrote {out / 'dataset_summary.json'} and {out / 'dataset_preview.png'}")
+    return 0

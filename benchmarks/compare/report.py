@@ -1,0 +1,201 @@
+"""Reports of a comparison: the console table, ``compare.csv``, ``compare.md`` and plots."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import platform
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks.compare.scoring import CSV_COLUMNS, Result
+
+
+def _fmt(v, digits=3):
+    """A table cell: ``–`` for a missing value or NaN, floats to ``digits`` digits."""
+    if v is None or v == "":
+        return "–"
+    if isinstance(v, float):
+        if math.isnan(v):
+            return "–"
+        return f"{v:.{digits}f}"
+    return str(v)
+
+
+def headline_table(rows) -> tuple[list[str], list[list[str]]]:
+    """Rows of the headline table: one per segmenter, training set and test set."""
+    groups: dict = {}
+    for r in rows:
+        groups.setdefault((r["train_set"], r["test_set"], r["segmenter"]), []).append(r)
+    header = ["segmenter", "train", "test", "P", "R", "F", "F at other margins", "fit [s]"]
+    header += ["predict [ms/traj]", "n_prim", "ARI"]
+    out = []
+    for (train, test, seg), rs in groups.items():
+        head = next(r for r in rs if r["headline"])
+        by = "; ".join(
+            (f"{r['margin_s']} s" if r["margin_s"] != "" else f"{r['margin_samples']} samples")
+            + f": {_fmt(r['f'], 2)}"
+            for r in rs
+            if not r["headline"]
+        )
+        pred = head["predict_s_per_traj"]
+        out.append(
+            [
+                seg,
+                train,
+                test,
+                _fmt(head["precision"]),
+                _fmt(head["recall"]),
+                _fmt(head["f"]),
+                by,
+                _fmt(head["fit_s"], 2),
+                _fmt(None if pred in (None, "") else 1000 * pred, 2),
+                _fmt(head["n_primitives"], 1)
+                if isinstance(head["n_primitives"], float)
+                else _fmt(head["n_primitives"]),
+                _fmt(head["label_ari"]),
+            ]
+        )
+    return header, out
+
+
+def print_table(header, body) -> None:
+    """Print the table with aligned columns."""
+    widths = [max([len(h)] + [len(r[i]) for r in body]) for i, h in enumerate(header)]
+    line = "  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True))
+    print(line)
+    print("-" * len(line))
+    for r in body:
+        print("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)))
+
+
+def write_csv(rows, path: Path) -> None:
+    """``compare.csv``: every row with the columns of :data:`CSV_COLUMNS` (None as empty)."""
+    import io
+
+    from probseg._io import atomic_write_text
+
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=CSV_COLUMNS, lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in CSV_COLUMNS})
+    atomic_write_text(path, buf.getvalue())
+
+
+def write_md(args, argv, header, body, result: Result, seconds: float, path: Path) -> None:
+    """``compare.md``: the command, settings, threads, notes, the headline table, errors."""
+    import probseg
+    from probseg._io import atomic_write_text
+
+    threads = f"OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS', 'unset')}"
+    if "torch" in sys.modules:
+        threads += f", torch threads {sys.modules['torch'].get_num_threads()}"
+    no_dt = (
+        f"{args.margin_samples} samples"
+        if args.margin_samples is not None
+        else "2 % of the median segment length"
+    )
+    lines = [
+        "# Segmenter comparison",
+        "",
+        f"- command: `{' '.join(['python -m benchmarks.compare', *argv])}`",
+        f"- headline margin: {args.margin} s (data without dt: {no_dt}); P, R and F at "
+        "the headline, F at the other margins beside them",
+        f"- threads: {threads}, {os.cpu_count()} CPU cores visible, "
+        f"Python {platform.python_version()}, probseg {probseg.__version__}",
+        f"- total time: {seconds:.1f} s",
+    ]
+    if not args.real:
+        lines.insert(
+            3,
+            f"- data: library {args.library}, {args.n_train} training and {args.n_test} test "
+            f"tasks per regime ({args.regime}), seed {args.seed}, noise {args.noise}",
+        )
+    lines += [f"- {n}" for n in result.notes]
+    lines += ["", "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(r) + " |" for r in body]
+    if result.errors:
+        lines += ["", "## Errors", ""] + [f"- {e}" for e in result.errors]
+    atomic_write_text(path, "\n".join(lines) + "\n")
+
+
+def plot_curves(result: Result, path: Path, headline_s: float) -> None:
+    """F against the margin for every segmenter, one panel per training and test set."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = list(result.curves.items())
+    if not panels:
+        return
+    n = len(panels)
+    cols = min(n, 3)
+    rows = (n + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.6 * rows), squeeze=False)
+    for ax, ((train, test, in_s), lines) in zip(axes.flat, panels, strict=False):
+        for name, (x, f) in lines.items():
+            ax.plot(x, f, marker=".", ms=3, label=name)
+        if in_s:
+            ax.axvline(headline_s, color="grey", lw=0.8, ls="--")
+        ax.set_xlabel("margin [s]" if in_s else "margin [samples]")
+        ax.set_ylabel("F")
+        ax.set_ylim(0, 1.02)
+        ax.set_title(test if train.startswith(test) else f"{test} (trained on {train})", fontsize=9)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    for ax in list(axes.flat)[n:]:
+        ax.set_visible(False)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_tasks(dataset, path: Path, n: int = 3) -> None:
+    """Plot the first ``n`` tasks' Cartesian coordinates and speed with their boundaries."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    n = min(n, len(dataset))
+    fig, axes = plt.subplots(2, n, figsize=(5 * n, 5), squeeze=False, sharex="col")
+    dt = dataset.dt or 1.0
+    view = "cartesian" if "cartesian" in dataset.view_names else dataset.default_view
+    for j in range(n):
+        task = dataset[j]
+        x = task[view].astype(np.float64)
+        t = np.arange(len(x)) * dt
+        for c, name in enumerate(dataset.dof_names[view]):
+            axes[0, j].plot(t, x[:, c], label=name)
+        speed = np.r_[0.0, np.linalg.norm(np.diff(x, axis=0), axis=1) / dt]
+        axes[1, j].plot(t, speed, color="k", lw=1)
+        for ax in axes[:, j]:
+            for b in task.boundaries:
+                ax.axvline(b * dt, color="tab:red", lw=0.8, ls="--")
+        axes[0, j].set_title(" / ".join(task.labels), fontsize=7)
+        axes[1, j].set_xlabel("time [s]" if dataset.dt else "sample")
+    axes[0, 0].set_ylabel("position")
+    axes[1, 0].set_ylabel("speed")
+    axes[0, 0].legend(fontsize=7)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_preview(ds, out: Path, library_summary: dict | None = None, seconds=None) -> None:
+    """``dataset_summary.json`` and ``dataset_preview.png`` of a data set in ``out``."""
+    summary = {"dataset": ds.summary()}
+    if library_summary is not None:
+        summary["library"] = library_summary
+    if seconds is not None:
+        summary["seconds"] = round(seconds, 3)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "dataset_summary.json").write_text(json.dumps(summary, indent=1, default=str))
+    plot_tasks(ds, out / "dataset_preview.png")
