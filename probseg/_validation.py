@@ -7,8 +7,11 @@ input never turns into silently wrong output.
 
 from __future__ import annotations
 
+import json
+import math
 import numbers
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from pathlib import Path
 
 import numpy as np
 
@@ -20,6 +23,9 @@ __all__ = [
     "seconds_to_samples",
     "as_rng",
     "n_steps_per_trajectory",
+    "check_dt",
+    "default_labels",
+    "normalise_meta",
 ]
 
 
@@ -156,3 +162,49 @@ def n_steps_per_trajectory(n_steps, n_traj: int) -> np.ndarray | None:
             f"n_steps must be an int or one int per trajectory ({n_traj}); got {n_steps!r}"
         )
     return arr.astype(np.int64)
+
+
+def _json_default(obj):
+    """Turn numpy scalars and arrays into plain JSON types."""
+    if isinstance(obj, np.generic):
+        return obj.item()
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, Path):
+        return str(obj)
+    raise TypeError(f"object of type {type(obj).__name__} is not JSON serialisable")
+
+
+def normalise_meta(meta, name: str = "meta") -> dict:
+    """Return ``meta`` as plain JSON types (a deep copy), or raise ``ValueError``."""
+    if meta is None:
+        return {}
+    if not isinstance(meta, Mapping):
+        raise ValueError(f"{name} must be a dict; got {type(meta).__name__}")
+    try:
+        text = json.dumps(dict(meta), default=_json_default, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be JSON-serialisable (finite numbers only): {exc}") from None
+    return json.loads(text)
+
+
+def check_dt(dt, name: str = "dt") -> float | None:
+    """Validate a sampling period: ``None`` (samples) or a positive finite float."""
+    if dt is None:
+        return None
+    if isinstance(dt, bool):
+        raise ValueError(f"{name} must be a positive number of seconds or None; got {dt!r}")
+    try:
+        value = float(dt)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"{name} must be a positive number of seconds or None; got {dt!r}"
+        ) from None
+    if not math.isfinite(value) or value <= 0:
+        raise ValueError(f"{name} must be a positive finite number of seconds or None; got {dt!r}")
+    return value
+
+
+def default_labels(n_boundaries: int) -> list[str]:
+    """Labels ``"s0", "s1", ...`` for ``n_boundaries + 1`` segments of unknown primitives."""
+    return [f"s{i}" for i in range(n_boundaries + 1)]

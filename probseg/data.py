@@ -1,9 +1,10 @@
-"""Ragged labelled tasks: :class:`SegmentationDataset` and its ``.npz`` file format.
+"""Ragged labelled tasks: :class:`SegmentationDataset` and :class:`Task`.
 
 A dataset holds ``n`` tasks (trajectories of different lengths). Every task
 has one or more *views* of the same movement (``"joint"``, ``"cartesian"``,
-...), each a ``(T_i, D_view)`` float array, its interior boundaries and one
-label per segment (see the shared conventions of DESIGN.md).
+...), each a ``(T_i, D_view)`` float array, its interior boundaries
+``0 < b < T_i`` (``b`` is the first sample of a new segment; 0 and ``T_i``
+are never listed, sorted and unique) and one label per segment.
 
 Storage is concatenated, never padded: each view is one ``(sum T_i, D_view)``
 buffer and ``offsets`` (``(n + 1,)``, int64) gives the rows of every task, so
@@ -11,25 +12,10 @@ that ``trajectories()`` returns views into the buffer without a copy. The
 floating dtype of the buffers is kept as given (``float32`` halves the memory
 of large generated datasets).
 
-File format (``save`` / ``load``): an uncompressed (or, on request, deflated)
-``.npz`` archive that holds no pickled object, so that it loads with
-``np.load(path, allow_pickle=False)``:
-
-===================  ==========================================================
-key                  content
-===================  ==========================================================
-``format``           0-d unicode array ``"probseg.SegmentationDataset"``
-``schema_version``   0-d int64 array (:data:`SCHEMA_VERSION`)
-``header``           uint8 array: UTF-8 JSON with ``view_names``,
-                     ``dof_names``, ``dt``, ``meta``, ``label_vocab``, ``names``
-``offsets``          ``(n + 1,)`` int64 task row offsets
-``view_<k>``         ``(sum T_i, D)`` float buffer of the k-th view of
-                     ``header["view_names"]``
-``boundaries``       ``(sum n_b_i,)`` int64, all tasks' boundaries concatenated
-``boundary_offsets`` ``(n + 1,)`` int64 offsets into ``boundaries``
-``label_codes``      ``(sum (n_b_i + 1),)`` int32 codes into ``label_vocab``
-``label_offsets``    ``(n + 1,)`` int64 offsets into ``label_codes``
-===================  ==========================================================
+The checks of the constructor are those of :mod:`probseg.dataset_layout`;
+``save`` / ``load`` use the pickle-free ``.npz`` format of
+:mod:`probseg.dataset_format` (whose ``FORMAT_TAG`` and ``SCHEMA_VERSION``
+are importable from here too).
 """
 
 from __future__ import annotations
@@ -42,106 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
-from probseg._io import atomic_writer as _atomic_writer
-from probseg._validation import as_boundaries
+from probseg.dataset_format import FORMAT_TAG, SCHEMA_VERSION, read_dataset, write_dataset
+from probseg.dataset_layout import as_float_buffer, check_layout
 
 __all__ = ["SCHEMA_VERSION", "FORMAT_TAG", "Task", "SegmentationDataset"]
-
-#: Version of the ``.npz`` layout written by :meth:`SegmentationDataset.save`.
-SCHEMA_VERSION = 1
-#: Format tag stored in every dataset file.
-FORMAT_TAG = "probseg.SegmentationDataset"
-
-# Elements checked for finiteness at a time (bounds the temporary bool array).
-_FINITE_CHUNK = 1 << 22
-
-
-# --------------------------------------------------------------------------- #
-# helpers shared with probseg.recordings
-# --------------------------------------------------------------------------- #
-def _json_default(obj):
-    """Turn numpy scalars and arrays into plain JSON types."""
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(f"object of type {type(obj).__name__} is not JSON serialisable")
-
-
-def _normalise_meta(meta, name: str = "meta") -> dict:
-    """Return ``meta`` as plain JSON types (a deep copy), or raise ``ValueError``."""
-    if meta is None:
-        return {}
-    if not isinstance(meta, Mapping):
-        raise ValueError(f"{name} must be a dict; got {type(meta).__name__}")
-    try:
-        text = json.dumps(dict(meta), default=_json_default, allow_nan=False)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be JSON-serialisable (finite numbers only): {exc}") from None
-    return json.loads(text)
-
-
-def _check_dt(dt, name: str = "dt") -> float | None:
-    """Validate a sampling period: ``None`` (samples) or a positive finite float."""
-    if dt is None:
-        return None
-    if isinstance(dt, bool):
-        raise ValueError(f"{name} must be a positive number of seconds or None; got {dt!r}")
-    try:
-        value = float(dt)
-    except (TypeError, ValueError):
-        raise ValueError(
-            f"{name} must be a positive number of seconds or None; got {dt!r}"
-        ) from None
-    if not math.isfinite(value) or value <= 0:
-        raise ValueError(f"{name} must be a positive finite number of seconds or None; got {dt!r}")
-    return value
-
-
-def _default_labels(n_boundaries: int) -> list[str]:
-    """Labels ``"s0", "s1", ...`` for ``n_boundaries + 1`` segments of unknown primitives."""
-    return [f"s{i}" for i in range(n_boundaries + 1)]
-
-
-def _default_dof_names(n_columns: int) -> list[str]:
-    return [f"d{i}" for i in range(n_columns)]
-
-
-def _check_float_buffer(x, name: str) -> np.ndarray:
-    """Return ``x`` as a 2-D floating array, without copying a floating input."""
-    arr = np.asarray(x)
-    if not np.issubdtype(arr.dtype, np.floating):
-        if arr.dtype == object or not (
-            np.issubdtype(arr.dtype, np.integer) or arr.dtype == np.bool_
-        ):
-            raise ValueError(f"{name} must be a numeric float array; got dtype {arr.dtype}")
-        arr = arr.astype(np.float64)
-    if arr.ndim != 2:
-        raise ValueError(
-            f"{name} must have shape (T, D) (2 dimensions); got {arr.ndim} dimension(s) "
-            f"with shape {arr.shape}"
-        )
-    return arr
-
-
-def _check_finite_rows(arr: np.ndarray, offsets: np.ndarray, name: str) -> None:
-    """Raise ``ValueError`` naming task and step of the first NaN/inf entry."""
-    if arr.size == 0:
-        return
-    rows_per_chunk = max(1, _FINITE_CHUNK // max(1, arr.shape[1]))
-    for start in range(0, arr.shape[0], rows_per_chunk):
-        block = arr[start : start + rows_per_chunk]
-        ok = np.isfinite(block)
-        if not ok.all():
-            r, c = np.argwhere(~ok)[0]
-            row = start + int(r)
-            task = int(np.searchsorted(offsets, row, side="right")) - 1
-            raise ValueError(
-                f"{name} must hold finite values only; found NaN/inf in task {task} "
-                f"at step {row - int(offsets[task])}, column {int(c)} (buffer row {row})"
-            )
 
 
 # --------------------------------------------------------------------------- #
@@ -244,142 +134,16 @@ class SegmentationDataset:
 
     # -- construction ------------------------------------------------------ #
     def _init_checked(self, views, offsets, boundaries, labels, dof_names, dt, meta, names):
-        # offsets
-        off = np.asarray(offsets)
-        if off.ndim != 1 or off.size == 0:
-            raise ValueError(
-                f"offsets must be a 1-D array of n + 1 row offsets; got shape {off.shape}"
-            )
-        if not np.issubdtype(off.dtype, np.integer):
-            raise ValueError(f"offsets must hold integers; got dtype {off.dtype}")
-        off = off.astype(np.int64, copy=True)
-        if off[0] != 0:
-            raise ValueError(f"offsets must start at 0; got {int(off[0])}")
-        if off.size > 1 and np.any(np.diff(off) <= 0):
-            i = int(np.argmax(np.diff(off) <= 0))
-            raise ValueError(
-                f"offsets must be strictly increasing (every task needs at least one step); "
-                f"offsets[{i}]={int(off[i])}, offsets[{i + 1}]={int(off[i + 1])}"
-            )
-        off.setflags(write=False)
-        n = off.size - 1
-        n_rows = int(off[-1])
-
-        # views
-        if not isinstance(views, Mapping) or len(views) == 0:
-            raise ValueError("views must be a non-empty dict of view name -> (sum T, D) array")
-        checked_views: dict[str, np.ndarray] = {}
-        for vname, arr in views.items():
-            if not isinstance(vname, str) or not vname:
-                raise ValueError(f"view names must be non-empty strings; got {vname!r}")
-            a = _check_float_buffer(arr, f"views[{vname!r}]")
-            if a.shape[0] != n_rows:
-                raise ValueError(
-                    f"views[{vname!r}] has {a.shape[0]} rows but offsets[-1] is {n_rows}; "
-                    "every view must have one row per step of every task"
-                )
-            _check_finite_rows(a, off, f"views[{vname!r}]")
-            checked_views[vname] = a
-
-        # dof names
-        if dof_names is None:
-            dof_names = {}
-        elif not isinstance(dof_names, Mapping):
-            raise ValueError(
-                f"dof_names must be a dict of view name -> list of names; got "
-                f"{type(dof_names).__name__}"
-            )
-        unknown = set(dof_names) - set(checked_views)
-        if unknown:
-            raise ValueError(
-                f"dof_names names views {sorted(unknown)} that the dataset does not have "
-                f"(views: {list(checked_views)})"
-            )
-        checked_dofs: dict[str, list[str]] = {}
-        for vname, arr in checked_views.items():
-            if vname not in dof_names or dof_names[vname] is None:
-                checked_dofs[vname] = _default_dof_names(arr.shape[1])
-                continue
-            dn = dof_names[vname]
-            if isinstance(dn, str):
-                raise ValueError(f"dof_names[{vname!r}] must be a list of strings, not one string")
-            dn = list(dn)
-            if not all(isinstance(s, str) for s in dn):
-                raise ValueError(f"dof_names[{vname!r}] must hold strings; got {dn!r}")
-            if len(dn) != arr.shape[1]:
-                raise ValueError(
-                    f"dof_names[{vname!r}] has {len(dn)} names but the view has "
-                    f"{arr.shape[1]} columns"
-                )
-            if len(set(dn)) != len(dn):
-                raise ValueError(f"dof_names[{vname!r}] must be unique; got {dn}")
-            checked_dofs[vname] = dn
-
-        # boundaries
-        if isinstance(boundaries, np.ndarray) and boundaries.dtype != object:
-            raise ValueError("boundaries must be a list of 1-D arrays, one per task")
-        boundaries = list(boundaries)
-        if len(boundaries) != n:
-            raise ValueError(
-                f"boundaries must have one entry per task ({n}); got {len(boundaries)}"
-            )
-        lengths = np.diff(off)
-        checked_b = [
-            as_boundaries(b, int(lengths[i]), name=f"boundaries[{i}]")
-            for i, b in enumerate(boundaries)
-        ]
-        counts = np.fromiter((b.size for b in checked_b), dtype=np.int64, count=n)
-        b_off = np.zeros(n + 1, dtype=np.int64)
-        np.cumsum(counts, out=b_off[1:])
-        b_flat = np.concatenate(checked_b) if n else np.zeros(0, dtype=np.int64)
-        b_flat = b_flat.astype(np.int64, copy=False)
-        b_flat.setflags(write=False)
-        b_off.setflags(write=False)
-
-        # labels
-        if labels is None:
-            checked_labels = [_default_labels(int(c)) for c in counts]
-        else:
-            if isinstance(labels, str):
-                raise ValueError("labels must be a list of label lists, one per task")
-            labels = list(labels)
-            if len(labels) != n:
-                raise ValueError(f"labels must have one entry per task ({n}); got {len(labels)}")
-            checked_labels = []
-            for i, lab in enumerate(labels):
-                if lab is None:
-                    checked_labels.append(_default_labels(int(counts[i])))
-                    continue
-                if isinstance(lab, str):
-                    raise ValueError(f"labels[{i}] must be a list of strings, not one string")
-                lab = list(lab)
-                if len(lab) != counts[i] + 1:
-                    raise ValueError(
-                        f"labels[{i}] must have len(boundaries[{i}]) + 1 = {int(counts[i]) + 1} "
-                        f"entries (one per segment); got {len(lab)}"
-                    )
-                for s in lab:
-                    if not isinstance(s, str | np.str_):
-                        raise ValueError(f"labels[{i}] must hold strings; got {s!r}")
-                checked_labels.append([str(s) for s in lab])
-
-        # names
-        if names is not None:
-            if isinstance(names, str):
-                raise ValueError("names must be a list of strings, one per task")
-            names = [str(s) if isinstance(s, np.str_) else s for s in names]
-            if len(names) != n or not all(isinstance(s, str) for s in names):
-                raise ValueError(f"names must be a list of {n} strings (one per task)")
-
-        self._views = checked_views
-        self._offsets = off
-        self._b_flat = b_flat
-        self._b_offsets = b_off
-        self._labels = checked_labels
-        self._dof_names = checked_dofs
-        self._dt = _check_dt(dt)
-        self._meta = _normalise_meta(meta)
-        self._names = names
+        parts = check_layout(views, offsets, boundaries, labels, dof_names, dt, meta, names)
+        self._views = parts.views
+        self._offsets = parts.offsets
+        self._b_flat = parts.b_flat
+        self._b_offsets = parts.b_offsets
+        self._labels = parts.labels
+        self._dof_names = parts.dof_names
+        self._dt = parts.dt
+        self._meta = parts.meta
+        self._names = parts.names
 
     @classmethod
     def from_tasks(
@@ -437,7 +201,7 @@ class SegmentationDataset:
                 raise ValueError(f"tasks[{i}] has views {got}; tasks[0] has {sorted(view_names)}")
             t_len = None
             for v in view_names:
-                a = _check_float_buffer(views[v], f"tasks[{i}][{v!r}]")
+                a = as_float_buffer(views[v], f"tasks[{i}][{v!r}]")
                 if t_len is None:
                     t_len = a.shape[0]
                 elif a.shape[0] != t_len:
@@ -825,7 +589,9 @@ class SegmentationDataset:
 
         The archive is written to a temporary file in the same directory,
         fsynced and renamed onto ``path``: a failed write leaves any previous
-        file intact. ``path`` is used as given (no suffix is added).
+        file intact. Missing parent folders are created. ``path`` is used as
+        given (no suffix is added). The layout is described in
+        :mod:`probseg.dataset_format`.
 
         Parameters
         ----------
@@ -837,39 +603,27 @@ class SegmentationDataset:
         -------
         Path
             The path written.
+
+        Raises
+        ------
+        OSError
+            When ``path`` cannot be written (it is a folder, lies below a
+            regular file, or its folder is not writable); the message names
+            ``path``.
         """
-        path = Path(path)
-        vocab: dict[str, int] = {}
-        codes = np.fromiter(
-            (vocab.setdefault(s, len(vocab)) for lab in self._labels for s in lab),
-            dtype=np.int32,
+        return write_dataset(
+            path,
+            self._views,
+            self._offsets,
+            self._b_flat,
+            self._b_offsets,
+            self._labels,
+            self._dof_names,
+            self._dt,
+            self._meta,
+            self._names,
+            compress=compress,
         )
-        label_offsets = self._b_offsets + np.arange(len(self) + 1, dtype=np.int64)
-        header = {
-            "view_names": self.view_names,
-            "dof_names": self._dof_names,
-            "dt": self._dt,
-            "meta": self._meta,
-            "label_vocab": list(vocab),
-            "names": self._names,
-        }
-        arrays = {
-            "format": np.array(FORMAT_TAG),
-            "schema_version": np.array(SCHEMA_VERSION, dtype=np.int64),
-            "header": np.frombuffer(
-                json.dumps(header, allow_nan=False).encode("utf-8"), dtype=np.uint8
-            ),
-            "offsets": self._offsets,
-            "boundaries": self._b_flat,
-            "boundary_offsets": self._b_offsets,
-            "label_codes": codes,
-            "label_offsets": label_offsets,
-        }
-        for k, v in enumerate(self.view_names):
-            arrays[f"view_{k}"] = self._views[v]
-        with _atomic_writer(path) as fh:
-            _write_npz(fh, arrays, compress)
-        return path
 
     @classmethod
     def load(cls, path) -> SegmentationDataset:
@@ -880,139 +634,12 @@ class SegmentationDataset:
         FileNotFoundError
             When ``path`` does not exist.
         ValueError
-            When the file is not a probseg dataset (wrong or missing format
-            tag), has another schema version, is truncated or corrupt, or its
-            content is inconsistent. Every message names the path.
+            When the file is not a probseg dataset (not an ``.npz`` archive,
+            corrupt or truncated, a wrong or missing format tag), has another
+            schema version, or its content is inconsistent. Every message
+            names the path.
         """
-        path = Path(path)
-        if not path.exists():
-            raise FileNotFoundError(f"dataset file {path} does not exist")
-        try:
-            raw = _read_npz(path)
-        except _NotDataset as exc:
-            raise ValueError(f"{path} is not a probseg SegmentationDataset: {exc}") from None
-        except Exception as exc:  # every read failure becomes one clear error
-            raise ValueError(
-                f"{path} could not be read as a probseg SegmentationDataset (truncated or "
-                f"corrupt file): {type(exc).__name__}: {exc}"
-            ) from exc
-        if "format" not in raw:
-            raise ValueError(f"{path} is not a probseg SegmentationDataset (no format tag)")
-        tag = raw["format"]
-        if tag.dtype.kind != "U" or tag.shape != () or str(tag) != FORMAT_TAG:
-            raise ValueError(
-                f"{path} is not a probseg SegmentationDataset (format tag {tag!r}, "
-                f"expected {FORMAT_TAG!r})"
-            )
-        try:
-            version = int(raw["schema_version"])
-        except (KeyError, TypeError, ValueError):
-            raise ValueError(f"{path}: missing or invalid schema_version") from None
-        if version != SCHEMA_VERSION:
-            raise ValueError(
-                f"{path} has schema version {version}; this probseg reads schema version "
-                f"{SCHEMA_VERSION}"
-            )
-        try:
-            return cls._from_raw(raw)
-        except (KeyError, ValueError, TypeError) as exc:
-            msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-            raise ValueError(f"{path}: invalid SegmentationDataset content: {msg}") from None
-
-    @classmethod
-    def _from_raw(cls, raw: dict) -> SegmentationDataset:
-        required = [
-            "header",
-            "offsets",
-            "boundaries",
-            "boundary_offsets",
-            "label_codes",
-            "label_offsets",
-        ]
-        missing = [k for k in required if k not in raw]
-        if missing:
-            raise ValueError(f"missing arrays {missing}")
-        hdr_arr = raw["header"]
-        if hdr_arr.dtype != np.uint8 or hdr_arr.ndim != 1:
-            raise ValueError("header must be a 1-D uint8 array of UTF-8 JSON")
-        header = json.loads(hdr_arr.tobytes().decode("utf-8"))
-        if not isinstance(header, dict):
-            raise ValueError("header must be a JSON object")
-        for k in ("view_names", "dof_names", "dt", "meta", "label_vocab", "names"):
-            if k not in header:
-                raise ValueError(f"header lacks {k!r}")
-        view_names = header["view_names"]
-        if not isinstance(view_names, list) or not view_names:
-            raise ValueError("header view_names must be a non-empty list")
-        views = {}
-        for k, v in enumerate(view_names):
-            key = f"view_{k}"
-            if key not in raw:
-                raise ValueError(f"missing array {key!r} of view {v!r}")
-            views[v] = raw[key]
-        offsets = raw["offsets"]
-        n = int(offsets.size) - 1
-        b_flat, b_off = raw["boundaries"], raw["boundary_offsets"]
-        codes, l_off = raw["label_codes"], raw["label_offsets"]
-        for name, arr in (("boundaries", b_flat), ("label_codes", codes)):
-            if arr.ndim != 1 or not np.issubdtype(arr.dtype, np.integer):
-                raise ValueError(f"{name} must be a 1-D integer array")
-        for name, arr, total in (
-            ("boundary_offsets", b_off, b_flat.size),
-            ("label_offsets", l_off, codes.size),
-        ):
-            if (
-                arr.shape != (n + 1,)
-                or not np.issubdtype(arr.dtype, np.integer)
-                or arr[0] != 0
-                or arr[-1] != total
-                or np.any(np.diff(arr) < 0)
-            ):
-                raise ValueError(f"{name} must be {n + 1} non-decreasing offsets from 0 to {total}")
-        vocab = header["label_vocab"]
-        if not isinstance(vocab, list) or not all(isinstance(s, str) for s in vocab):
-            raise ValueError("label_vocab must be a list of strings")
-        if codes.size and (codes.min() < 0 or codes.max() >= len(vocab)):
-            raise ValueError("label_codes out of range of label_vocab")
-        vocab_arr = np.array(vocab, dtype=object)
-        boundaries = [b_flat[b_off[i] : b_off[i + 1]] for i in range(n)]
-        labels = [vocab_arr[codes[l_off[i] : l_off[i + 1]]].tolist() for i in range(n)]
-        return cls(
-            views,
-            offsets,
-            boundaries,
-            labels,
-            header["dof_names"],
-            header["dt"],
-            header["meta"],
-            names=header["names"],
-        )
-
-
-class _NotDataset(Exception):
-    """The file is readable but is not an ``.npz`` archive."""
-
-
-def _write_npz(fh, arrays: dict[str, np.ndarray], compress: bool) -> None:
-    """Write ``arrays`` into the open binary file ``fh`` as an ``.npz`` archive."""
-    if compress:
-        np.savez_compressed(fh, **arrays)
-    else:
-        np.savez(fh, **arrays)
-
-
-def _read_npz(path: Path) -> dict[str, np.ndarray]:
-    """Read every array of an ``.npz`` file without unpickling anything."""
-    with open(path, "rb") as fh:
-        magic = fh.read(4)
-    if not magic:
-        raise _NotDataset("the file is empty")
-    if magic != b"PK\x03\x04" and magic != b"PK\x05\x06":
-        if magic[:1] == b"\x93":
-            raise _NotDataset("it holds a single .npy array, not an .npz archive")
-        raise _NotDataset("it is not an .npz (zip) archive")
-    with np.load(path, allow_pickle=False) as npz:
-        return {k: npz[k] for k in npz.files}
+        return read_dataset(path, factory=cls)
 
 
 def _concat_rows(arrays: list[np.ndarray], offsets: np.ndarray, dtype, name: str) -> np.ndarray:

@@ -42,13 +42,14 @@ from pathlib import Path
 import numpy as np
 
 from probseg._io import atomic_writer as _atomic_writer
-from probseg._validation import as_boundaries, as_trajectory
-from probseg.data import (
-    SegmentationDataset,
-    _check_dt,
-    _default_labels,
-    _normalise_meta,
+from probseg._validation import (
+    as_boundaries,
+    as_trajectory,
+    check_dt,
+    default_labels,
+    normalise_meta,
 )
+from probseg.data import SegmentationDataset
 from probseg.signal import resample
 
 __all__ = [
@@ -180,7 +181,7 @@ def segments_from_boundaries(
         raise ValueError(f"n_steps must be at least 1; got {n_steps}")
     b = as_boundaries(boundaries, n_steps)
     if labels is None:
-        labels = _default_labels(b.size)
+        labels = default_labels(b.size)
     elif isinstance(labels, str):
         raise ValueError("labels must be a list of strings, not one string")
     labels = list(labels)
@@ -319,7 +320,7 @@ class Recording:
         self.segments = _check_segments(
             self.segments, self.data.shape[0], f"recording {self.name!r}"
         )
-        self.dt = _check_dt(self.dt, f"recording {self.name!r} dt")
+        self.dt = check_dt(self.dt, f"recording {self.name!r} dt")
         if self.group is not None and (not isinstance(self.group, str) or not self.group):
             raise ValueError(
                 f"recording {self.name!r} group must be a non-empty string or None; "
@@ -406,7 +407,7 @@ class RecordingSet:
                     f"all recordings must have the same number of columns; "
                     f"{self.recordings[0].name!r} has {d}, {r.name!r} has {r.data.shape[1]}"
                 )
-        self.dt = _check_dt(self.dt, "RecordingSet dt")
+        self.dt = check_dt(self.dt, "RecordingSet dt")
         if not isinstance(self.space, str) or not self.space:
             raise ValueError(f"space must be a non-empty string; got {self.space!r}")
         if self.dof_names is None:
@@ -426,7 +427,7 @@ class RecordingSet:
                 raise ValueError(f"{key} must be a string or None; got {v!r}")
         if self.path is not None:
             self.path = Path(self.path)
-        self.extra = _normalise_meta(self.extra, "extra")
+        self.extra = normalise_meta(self.extra, "extra")
 
     # -- access ------------------------------------------------------------ #
     def __len__(self) -> int:
@@ -673,7 +674,7 @@ def load_recordings(path) -> RecordingSet:
                 "space: e.g. 'cartesian'; dof_names: one name per CSV column)"
             )
     try:
-        folder_dt = _check_dt(meta["dt"], "dt")
+        folder_dt = check_dt(meta["dt"], "dt")
     except ValueError as exc:
         raise ValueError(f"{meta_path}: {exc}") from None
     dof_names = meta["dof_names"]
@@ -712,7 +713,7 @@ def load_recordings(path) -> RecordingSet:
                 f"(known: {list(_RECORDING_KEYS)})"
             )
         try:
-            dt = _check_dt(entry["dt"], f"recordings[{name!r}].dt") if "dt" in entry else folder_dt
+            dt = check_dt(entry["dt"], f"recordings[{name!r}].dt") if "dt" in entry else folder_dt
         except ValueError as exc:
             raise ValueError(f"{meta_path}: {exc}") from None
         group = entry.get("group")

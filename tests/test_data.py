@@ -8,7 +8,7 @@ import zipfile
 import numpy as np
 import pytest
 
-import probseg.data as data_mod
+import probseg.dataset_format as format_mod
 from probseg.data import FORMAT_TAG, SCHEMA_VERSION, SegmentationDataset, Task
 
 
@@ -265,7 +265,7 @@ def test_atomic_save_keeps_old_file_when_writing_fails(tmp_path, monkeypatch):
         fh.write(b"PK\x03\x04 partial garbage")
         raise OSError("disk full")
 
-    monkeypatch.setattr(data_mod, "_write_npz", broken)
+    monkeypatch.setattr(format_mod, "write_npz", broken)
     new, _ = _make(n=4, seed=6)
     with pytest.raises(OSError, match="disk full"):
         new.save(path)
@@ -280,7 +280,7 @@ def test_atomic_save_new_path_leaves_nothing_on_failure(tmp_path, monkeypatch):
         fh.write(b"xx")
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(data_mod, "_write_npz", broken)
+    monkeypatch.setattr(format_mod, "write_npz", broken)
     ds, _ = _make(n=2)
     with pytest.raises(KeyboardInterrupt):
         ds.save(tmp_path / "new.npz")
