@@ -48,8 +48,12 @@ def generator_code_id() -> str:
     import probseg
 
     root = Path(probseg.__file__).parent
-    files = ["library.py", "promp.py", "stitch.py", "kinematics.py", "data.py"]
-    files += sorted(str(p.relative_to(root)) for p in (root / "scenes").glob("*.py"))
+    # every module of the core (the segmenters and the command line make no data)
+    files = sorted(
+        str(p.relative_to(root))
+        for p in root.rglob("*.py")
+        if p.relative_to(root).parts[0] not in ("segmenters", "cli.py", "__main__.py")
+    )
     h = hashlib.sha256()
     for name in files:
         path = root / name
