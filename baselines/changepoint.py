@@ -24,9 +24,7 @@ The velocity ``v`` is the derivative of the Gaussian-smoothed trajectory
 * ``"smooth_direction"``: ``"direction"`` smoothed by a Gaussian of standard
   deviation ``direction_smooth_s`` (0.1 s): a speed-weighted local mean
   direction. It ignores the gradual turns of a curved reach (a bump half way)
-  but keeps the abrupt turn at a stop; on the toy library of the tests it
-  lifts KernelCPD from F = 0.68 to 1.0, on straight reaches it changes
-  nothing (0.99), and on the sandwich scene it costs 0.02;
+  but keeps the abrupt turn at a stop;
 * ``"auto"``: chosen on the training data among ``feature_grid`` (default
   ``FEATURE_GRID``), or ``"pos+vel"`` without training boundaries.
 
@@ -57,17 +55,13 @@ run from the highest penalty down within each feature set, so a tie goes to
 the larger penalty (fewer boundaries). ``kernel`` / ``model``,
 ``min_segment`` and ``jump`` are not tuned.
 
-Speed (one core; 30 reaches of ~500 samples / 50 sandwich tasks of ~900)
--------------------------------------------------------------------------
-KernelCPD, linear kernel (C): predict 0.3-1 ms per trajectory, the default
-tuning (4 feature sets x 17 penalties on up to 50 trajectories) 0.4-4 s; rbf
-kernel: 1.5-11 ms per trajectory, tuning 1-14 s. Pelt is pure Python: with
-``jump=5``, the ``"l2"`` model (computed here from running sums, 3-8 times
-faster than ruptures' own l2 cost, same optimum) 3-15 ms per trajectory and
-tuning (4 x 7 candidates on 20 trajectories) 2-6 s; the ``"rbf"`` model uses
-ruptures' cost, O(segment length^2) per evaluation, up to seconds per
-trajectory at high penalties; ``jump=1`` is several times slower again.
-Hence Pelt's defaults ``jump=5``, a coarser grid and ``max_tune=20``.
+Cost
+----
+KernelCPD is ruptures' C implementation. Pelt is pure Python: its ``"l2"``
+model is computed here from running sums (O(1) per segment, the same optimum
+as ruptures' own l2 cost); the ``"rbf"`` model uses ruptures' cost,
+O(segment length^2) per evaluation. Hence Pelt's defaults ``jump=5``, a
+coarser penalty grid and ``max_tune=20``.
 """
 
 from __future__ import annotations

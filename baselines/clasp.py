@@ -54,10 +54,7 @@ Nothing else is tuned. When neither setting is tunable the fit only computes
 
 Cost
 ----
-The first claspy call in a process compiles numba code for 25-40 s; after
-that, ``"pos+vel"`` on one thread takes about 40 ms per 500-sample and 150 ms
-per 900-sample trajectory, and the default tuning (9 candidates on 10
-trajectories) 3-16 s.
+The first claspy call in a process compiles numba code (tens of seconds);
 claspy is imported only when a ClaSPSegmenter is fitted or used, and the
 class sets ``slow = True`` so that fast test suites skip it.
 """
