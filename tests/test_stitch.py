@@ -123,3 +123,74 @@ def test_bad_config(toy_library, cfg, match):
 def test_unknown_first_primitive(toy_library):
     with pytest.raises(KeyError, match="unknown primitive"):
         stitch(toy_library, 3, config=StitchConfig(first="zz"))
+
+
+# ------------------------------------------------------------ plan, then render
+def test_the_generator_is_a_random_walk_planner_and_the_renderer(toy_library):
+    # one chunk by hand from the public pieces gives the generator's own tasks
+    from probseg.planning import RandomWalkPlanner
+    from probseg.stitch import Renderer
+
+    lib = toy_library
+    cfg = StitchConfig(n_primitives=(2, 4)).validate(lib)
+    ds = stitch(lib, 7, seed=11, config=cfg)
+    rng = np.random.default_rng(np.random.SeedSequence([11, 0]))
+    plans = RandomWalkPlanner(lib, cfg).plan(7, rng)
+    tasks, bounds, labels = Renderer(lib, cfg).render(plans, rng)
+    for i, (x, b, lab, p) in enumerate(zip(tasks, bounds, labels, plans, strict=True)):
+        assert len(x) == p.length
+        np.testing.assert_array_equal(ds[i]["cartesian"], x.astype(np.float32))
+        np.testing.assert_array_equal(ds.boundaries[i], b)
+        assert list(ds.labels[i]) == lab
+
+
+def test_a_given_sequence_is_rendered_through_its_junctions(toy_library):
+    from probseg.planning import EndpointLaws, plan_sequence
+    from probseg.stitch import Renderer
+
+    lib = toy_library
+    seq = [lib.index("ab"), lib.index("bc"), lib.index("ca")]
+    durs = [90, 120, 100]
+    plan = plan_sequence(EndpointLaws(lib), seq, durs, np.random.default_rng(0))
+    # at rest neighbours share their junction sample
+    assert plan.length == sum(durs) - 2
+    (x,), (b,), (lab,) = Renderer(lib, StitchConfig().validate(lib)).render(
+        [plan], np.random.default_rng(1)
+    )
+    np.testing.assert_array_equal(b, [89, 89 + 119])
+    assert lab == ["ab", "bc", "ca"]
+    assert len(x) == plan.length
+    # every piece starts on its junction and the task ends on the last end point
+    for i, s in enumerate([0, *b]):
+        np.testing.assert_allclose(x[s], plan.starts[i], atol=1e-3)
+    np.testing.assert_allclose(x[-1], plan.ends[-1], atol=1e-3)
+
+
+def test_plans_with_holds_render_continuous_tasks_whose_holds_do_not_move(toy_library):
+    from probseg.planning import EndpointLaws, plan_sequence
+    from probseg.stitch import Renderer
+
+    lib = toy_library
+    seq = [lib.index("ab"), lib.index("bc"), lib.index("ca"), lib.index("ab")]
+    durs = [90, 120, 7, 100]
+    holds = [False, False, True, False]
+    laws = EndpointLaws(lib)
+    renderer = Renderer(lib, StitchConfig().validate(lib))
+    for smooth in (False, True):
+        plan = plan_sequence(laws, seq, durs, np.random.default_rng(2), holds, smooth)
+        (x,), (b,), _ = renderer.render([plan], np.random.default_rng(3))
+        hold = x[b[1] : b[2]]
+        assert len(hold) == 7 and np.ptp(hold, axis=0).max() == 0.0
+        step = np.linalg.norm(np.diff(x, axis=0), axis=1)
+        assert step.max() < 0.01  # no jump anywhere (velocity continuity: tests/test_simreal.py)
+
+
+def test_task_plans_refuse_inconsistent_shapes():
+    from probseg.planning import TaskPlan
+
+    with pytest.raises(ValueError, match="2 primitives need 2 durations"):
+        TaskPlan([0, 1], [10], [1], None, None)
+    with pytest.raises(ValueError, match="1 overlaps"):
+        TaskPlan([0, 1], [10, 12], [1, 1], None, None)
+    with pytest.raises(ValueError, match="at least one piece"):
+        TaskPlan([], [], [], None, None)
