@@ -17,6 +17,14 @@ previous primitive's end marginal and the next one's start marginal (the
 most probable meeting point of both), and both neighbours are conditioned on
 it; so the task is continuous and each primitive keeps its own shape.
 
+Plan, then render: steps 2-4 and the junctions are a
+:class:`~probseg.planning.TaskPlan` made by a planner
+(:class:`~probseg.planning.RandomWalkPlanner` here; other planners, such as
+the one following recordings in :mod:`probseg.simreal`, hand their plans to
+the same :class:`Renderer`), and :class:`Renderer` does step 5; :func:`stitch`
+adds step 6 and the sensor noise, in chunks of tasks with one random stream
+each.
+
 Options beyond the paper are named settings of :class:`StitchConfig`,
 recorded in the data set: the boundary regime (``"rest"``: primitives meet at
 rest, as in the demonstrations; ``"blend"``: consecutive primitives overlap
