@@ -364,7 +364,7 @@ def test_frames_batch_matches_pinocchio(robot, tmp_path):
 
 
 def test_log3_batch():
-    from probseg.kinematics import _log3_batch
+    from probseg.kinematics.inverse import _log3_batch
 
     rng = np.random.default_rng(0)
     axes = rng.normal(size=(300, 3))
@@ -407,6 +407,29 @@ def test_inverse_batch_matches_inverse(panda, orientation):
         assert np.all(q >= panda.lower) and np.all(q <= panda.upper)
         ref = panda.inverse(x, q0=start, **opts)
         np.testing.assert_allclose(q, ref, rtol=0, atol=1e-6)
+
+
+def test_inverse_is_inverse_batch_of_one_path(panda):
+    # `inverse` runs the batched solver on a batch of one path: the same bits.
+    x = _circle(40)
+    down = np.diag([1.0, -1.0, -1.0])
+    per_step = np.broadcast_to(down, (40, 3, 3))
+    for opts, batch_opts in (
+        ({}, {}),
+        (dict(rotation=down, orientation_weight=0.2), {}),
+        (dict(rotation=per_step, orientation_weight=0.2), dict(rotation=[per_step])),
+        (dict(posture=panda.upper), {}),
+        (dict(q0=np.array(PANDA_HOME) + 0.3, tol=1e-5), {}),
+    ):
+        (q,) = panda.inverse_batch([x], **{**opts, **batch_opts})
+        np.testing.assert_array_equal(panda.inverse(x, **opts), q)
+    x[6] = [2.0, 0.0, 0.5]  # out of reach: the best configuration is kept
+    with pytest.warns(RuntimeWarning, match="did not converge") as record:
+        q = panda.inverse(x, max_iter=30, strict=False)
+    assert record[0].filename == __file__  # the warning names the caller
+    with pytest.warns(RuntimeWarning, match="did not converge"):
+        (qb,) = panda.inverse_batch([x], max_iter=30, strict=False)
+    np.testing.assert_array_equal(q, qb)
 
 
 def test_inverse_batch_settles_posture_on_first_step(panda):
