@@ -42,9 +42,29 @@ from scipy.linalg import cho_solve, cholesky, solve_triangular
 
 from ._validation import as_rng, as_trajectory, check_finite
 
-__all__ = ["ProMP", "ViaPoint", "EndpointSampler", "rbf_basis", "safe_cholesky"]
+__all__ = ["ProMP", "ViaPoint", "EndpointSampler", "rbf_basis", "safe_cholesky", "check_phase"]
 
 _LOG_2PI = float(np.log(2.0 * np.pi))
+
+
+def check_phase(z, name: str = "z") -> np.ndarray:
+    """Validate phases: finite real numbers in ``[0, 1]`` (the movement's span).
+
+    Returns the phases as a float64 array of the input's shape; raises
+    ``ValueError`` naming ``name``, the allowed range and the first bad value.
+    """
+    raw = np.asarray(z)
+    if raw.dtype.kind not in "iuf":
+        raise ValueError(f"phase {name} must be a real number in [0, 1]; got {z!r}")
+    arr = raw.astype(np.float64, copy=False)
+    bad = ~(np.isfinite(arr) & (arr >= 0.0) & (arr <= 1.0))
+    if bad.any():
+        first = arr.reshape(-1)[np.flatnonzero(bad.reshape(-1))[0]]
+        raise ValueError(
+            f"phase {name} must lie in [0, 1] (0 is the start of the movement, 1 its end); "
+            f"got {float(first)!r}"
+        )
+    return arr
 
 
 def _default_width(n_basis: int) -> float:
@@ -64,7 +84,9 @@ def rbf_basis(
     Parameters
     ----------
     z : array-like, shape (T,)
-        Phase values (any real numbers; the movement spans ``[0, 1]``).
+        Phase values. The basis itself is defined for any finite real
+        number (the movement spans ``[0, 1]``); the :class:`ProMP` methods
+        and :class:`ViaPoint` accept phases in ``[0, 1]`` only.
     n_basis : int
         Number of basis functions ``K``.
     width : float, optional
@@ -124,7 +146,8 @@ class ViaPoint:
     Attributes
     ----------
     z : float
-        Phase of the observation, usually in ``[0, 1]``.
+        Phase of the observation, in ``[0, 1]`` (0 is the start of the
+        movement, 1 its end); any other value raises ``ValueError``.
     value : ndarray, shape (D,) or (len(dofs),)
         Desired position (or velocity) of every observed DoF.
     cov : float or ndarray of shape (n,) or (n, n)
@@ -147,6 +170,11 @@ class ViaPoint:
     kind: str = "position"
     duration: float | None = None
     dofs: tuple[int, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if np.ndim(self.z) != 0:
+            raise ValueError(f"via-point phase z must be one real number in [0, 1]; got {self.z!r}")
+        object.__setattr__(self, "z", float(check_phase(self.z, "z of the via-point")))
 
 
 class ProMP:
@@ -222,18 +250,21 @@ class ProMP:
         return np.linspace(0.0, 1.0, int(n_steps))
 
     def basis(self, z, derivative: bool = False):
-        """Basis matrix ``Phi``, shape (T, K) (see :func:`rbf_basis`)."""
+        """Basis matrix ``Phi``, shape (T, K) (see :func:`rbf_basis`); ``z`` in ``[0, 1]``."""
+        check_phase(z, "z")
         return rbf_basis(z, self.n_basis, self.width, derivative=derivative)
 
     def block_basis(self, z) -> np.ndarray:
         """Block basis ``Psi = kron(I_D, Phi)``, shape (T * D, D * K).
 
-        ``Psi @ w`` is the DoF-major stacked trajectory ``vec(Y)``.
+        ``Psi @ w`` is the DoF-major stacked trajectory ``vec(Y)``; ``z`` in
+        ``[0, 1]``.
         """
         return np.kron(np.eye(self.n_dofs), self.basis(z))
 
     def block_basis_at(self, z: float) -> np.ndarray:
-        """``Psi_t`` at one phase, shape (D * K, D), so that ``y_t = Psi_t^T w``."""
+        """``Psi_t`` at one phase ``z`` in ``[0, 1]``, shape (D * K, D): ``y_t = Psi_t^T w``."""
+        check_phase(z, "z")
         return self.block_basis(np.array([float(z)])).T
 
     # -------------------------------------------------------------- learning
@@ -421,8 +452,7 @@ class ProMP:
         if value.shape != (d,):
             raise ValueError(f"via-point value must have shape ({d},); got {value.shape}")
         check_finite(value, "via-point value")
-        if not np.isfinite(via.z):
-            raise ValueError(f"via-point phase z must be finite; got {via.z}")
+        check_phase(via.z, "z of the via-point")
         cov = np.asarray(via.cov, dtype=np.float64)
         if cov.ndim == 0:
             cov = float(cov) * np.eye(d)
@@ -476,11 +506,18 @@ class ProMP:
         Parameters
         ----------
         via_points : ViaPoint or list of ViaPoint
+            Each at a phase ``z`` in ``[0, 1]``.
 
         Returns
         -------
         ProMP
             A new, conditioned ProMP; ``self`` is unchanged.
+
+        Raises
+        ------
+        ValueError
+            A via-point's phase outside ``[0, 1]``, or a value, covariance,
+            kind or DoF selection that does not fit this ProMP.
         """
         self._check_fitted()
         h, y, r = self._stack(via_points)
@@ -497,7 +534,10 @@ class ProMP:
         return out
 
     def condition_position(self, z: float, value, cov=1e-8) -> ProMP:
-        """Condition on one position via-point (see :meth:`condition`)."""
+        """Condition on one position via-point at phase ``z`` in ``[0, 1]``.
+
+        See :meth:`condition`; a phase outside ``[0, 1]`` raises ``ValueError``.
+        """
         return self.condition([ViaPoint(z, np.asarray(value), cov, "position")])
 
     def endpoint_sampler(self, start_cov=1e-8, end_cov=1e-8) -> EndpointSampler:

@@ -262,3 +262,57 @@ def test_condition_on_some_dofs_only(promp):
             promp.condition(ViaPoint(0.5, np.zeros(max(len(bad), 1)), dofs=bad))
     with pytest.raises(ValueError, match="value must have shape \\(2,\\)"):
         promp.condition(ViaPoint(0.5, np.zeros(3), dofs=[0, 1]))
+
+
+# ------------------------------------------------------------------ phases outside [0, 1]
+@pytest.mark.parametrize("z", [1.5, -0.3, 100.0, 1.0 + 1e-12, -1e-12, np.nan, np.inf])
+def test_phase_outside_the_movement_is_refused(promp, z):
+    msg = r"phase z.*\[0, 1\]"
+    with pytest.raises(ValueError, match=msg):
+        ViaPoint(z, np.zeros(3))
+    with pytest.raises(ValueError, match=msg):
+        promp.condition_position(z, np.zeros(3))
+    with pytest.raises(ValueError, match=msg):
+        promp.block_basis_at(z)
+    with pytest.raises(ValueError, match=msg):
+        promp.basis(np.array([0.0, z, 1.0]))
+    with pytest.raises(ValueError, match=msg):
+        promp.block_basis(np.array([z]))
+
+
+def test_far_phases_no_longer_alias_each_other(promp):
+    # z = 100 used to condition like z = 3 (the normalised basis saturates); both are refused
+    for z in (3.0, 100.0):
+        with pytest.raises(ValueError, match=f"got {z!r}"):
+            promp.condition_position(z, np.zeros(3))
+
+
+def test_phase_must_be_one_real_number(promp):
+    for z in ("0.5", True, None, [0.2, 0.4]):
+        with pytest.raises(ValueError, match="phase z"):
+            ViaPoint(z, np.zeros(3))
+    with pytest.raises(ValueError, match="phase z"):
+        promp.condition_position("0.5", np.zeros(3))
+
+
+def test_phases_on_the_edges_are_accepted(promp):
+    for z in (0, 0.0, 1, 1.0, np.float32(0.25), np.int64(1)):
+        v = ViaPoint(z, np.zeros(3))
+        assert isinstance(v.z, float) and v.z == float(z)
+        promp.condition(v)
+    promp.condition_position(1.0, np.zeros(3))
+    assert promp.basis(promp.phase(7)).shape == (7, 10)
+
+
+def test_condition_rechecks_a_changed_phase(promp):
+    # a frozen ViaPoint changed behind its back is checked again where it is used
+    v = ViaPoint(0.5, np.zeros(3))
+    object.__setattr__(v, "z", 1.5)
+    with pytest.raises(ValueError, match=r"phase z.*\[0, 1\]"):
+        promp.condition(v)
+
+
+def test_rbf_basis_stays_defined_on_all_reals():
+    # the low-level basis (and its derivative) is a function of any finite real phase
+    phi = rbf_basis(np.array([-0.5, 1.5]), 6)
+    np.testing.assert_allclose(phi.sum(axis=1), 1.0)
