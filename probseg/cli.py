@@ -19,8 +19,10 @@ fit
 segment
     Apply a saved segmenter to a trajectory file (CSV with a header row of DoF
     names, ``.npy``, ``.npz`` holding one array), a folder of labelled
-    recordings or a saved data set, and write the predicted segments in the
-    format of DESIGN.md::
+    recordings or a saved data set, and write the predicted segments as
+    ``NAME.segments.json`` files of the labelled-recordings format (a JSON
+    list of ``{"start", "end", "label"}`` objects that tile the recording,
+    ``end`` exclusive; see :mod:`probseg.recordings`)::
 
         python -m probseg segment --model zvc.npz run_01.csv            # run_01.segments.json
         python -m probseg segment --model zvc.npz recordings/ --out pred/
@@ -34,6 +36,13 @@ segment
     boundaries. Labels are the segmenter's where it predicts them
     (``has_labels``), else ``s0``, ``s1``, ... The sampling period is
     ``--dt``, else the input's (recordings, data sets), else the model's.
+    The input must have as many columns as the model was fitted on; the
+    error names the file and both counts.
+
+Every ``--out`` file path (generate, library, fit) is checked before the work
+starts: a folder, a path below a regular file or an unwritable folder is
+refused at once, with a message that names it. Missing parent folders are
+created.
 """
 
 from __future__ import annotations
@@ -45,6 +54,7 @@ import sys
 import time
 from pathlib import Path
 
+from ._io import check_writable, read_npz
 from .recordings import resample_recordings  # noqa: F401 - public here before
 
 
@@ -151,6 +161,7 @@ def _cmd_fit(args) -> int:
     from .recordings import load_recordings
     from .segmenters.base import get_segmenter
 
+    check_writable(args.out)
     params = parse_settings(args.param)
     seg = get_segmenter(args.segmenter, **params)
     if Path(args.data).is_dir():
@@ -197,17 +208,22 @@ def _read_trajectory(path: Path):
     from ._validation import as_trajectory
 
     if path.suffix == ".npy":
-        data = np.load(path, allow_pickle=False)
+        try:
+            data = np.load(path, allow_pickle=False)
+        except (ValueError, OSError, EOFError):
+            raise ValueError(
+                f"{path}: not a trajectory file (corrupt or foreign: not a plain .npy array)"
+            ) from None
     elif path.suffix == ".npz":
-        with np.load(path, allow_pickle=False) as npz:
-            keys = list(npz.files)
-            key = "data" if "data" in keys else keys[0] if len(keys) == 1 else None
-            if key is None:
-                raise ValueError(
-                    f"{path}: an .npz trajectory must hold one array (or one named 'data'); "
-                    f"found {keys}"
-                )
-            data = npz[key]
+        arrays = read_npz(path, "trajectory file")
+        keys = list(arrays)
+        key = "data" if "data" in keys else keys[0] if len(keys) == 1 else None
+        if key is None:
+            raise ValueError(
+                f"{path}: an .npz trajectory must hold one array (or one named 'data'); "
+                f"found {keys}"
+            )
+        data = arrays[key]
     elif path.suffix == ".csv":
         with open(path, encoding="utf-8") as fh:
             header = next(csv.reader([fh.readline()]), [])
@@ -234,13 +250,25 @@ def _read_trajectory(path: Path):
 def _is_dataset_file(path: Path) -> bool:
     import numpy as np
 
+    from .dataset_format import FORMAT_TAG
+
     if path.suffix != ".npz":
         return False
     try:
         with np.load(path, allow_pickle=False) as npz:
-            return "format" in npz.files and str(npz["format"]) == "probseg.SegmentationDataset"
-    except (OSError, ValueError):
+            return "format" in npz.files and str(npz["format"]) == FORMAT_TAG
+    except Exception:  # unreadable: not a data set (read_npz reports why)
         return False
+
+
+def _check_width(model, n_columns: int, where) -> None:
+    """Refuse input whose column count is not the one the model was fitted on."""
+    expected = getattr(model, "n_dofs_", None)
+    if expected is not None and int(n_columns) != int(expected):
+        raise ValueError(
+            f"{where}: expected {expected} columns (the model was fitted on {expected} DoFs), "
+            f"found {n_columns}"
+        )
 
 
 def _predict_one(model, X, dt):
@@ -282,6 +310,8 @@ def _cmd_segment(args) -> int:
         )
         if stale:
             raise ValueError(f"{out} holds files of other recordings: {stale}; remove them first")
+        for rec in recset.recordings:
+            _check_width(model, rec.data.shape[1], src / f"{rec.name}.csv")
         out.mkdir(parents=True, exist_ok=True)
         shutil.copy2(src / META_FILE, out / META_FILE)
         for i, rec in enumerate(recset.recordings):
@@ -299,6 +329,7 @@ def _cmd_segment(args) -> int:
         if view not in ds.view_names:
             view = ds.default_view
         X = ds.trajectories(view)
+        _check_width(model, ds.n_dofs(view), f"{src} (view {view!r})")
         bounds, labels = _predict_one(model, X, dt)
         labels = None if labels[0] is None else labels
         out_dir = Path(args.out) if args.out else src.parent
@@ -315,6 +346,7 @@ def _cmd_segment(args) -> int:
         written.append({"name": src.stem, "n_tasks": len(X), "file": str(path), "dt": dt})
     else:
         x = _read_trajectory(src)
+        _check_width(model, x.shape[1], src)
         dt = args.dt if args.dt is not None else model.dt_
         bounds, labels = _predict_one(model, [x], dt)
         out_dir = Path(args.out) if args.out else src.parent
@@ -347,6 +379,7 @@ def _cmd_generate(args) -> int:
     from .library import load_library
     from .stitch import StitchConfig, stitch
 
+    check_writable(args.out)  # before the (long) generation
     t0 = time.perf_counter()
     lib = load_library(args.library, seed=args.library_seed)
     cfg = StitchConfig(
@@ -372,11 +405,22 @@ def _cmd_generate(args) -> int:
 def _cmd_library(args) -> int:
     from .library import load_library
 
+    if args.out:
+        check_writable(args.out)
     lib = load_library(args.library, seed=args.library_seed)
     if args.out:
         lib.save(args.out)
     print(json.dumps(lib.summary(), indent=1, default=str))
     return 0
+
+
+def _message(exc: Exception) -> str:
+    """The text of an error for the command line (no ``[Errno n]`` prefix)."""
+    if isinstance(exc, KeyError) and exc.args:
+        return str(exc.args[0])
+    if isinstance(exc, OSError) and exc.strerror:
+        return f"{exc.filename}: {exc.strerror}" if exc.filename else exc.strerror
+    return str(exc)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -397,9 +441,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command in commands:
             return commands[args.command](args)
-    except (ValueError, KeyError, FileNotFoundError) as exc:
-        msg = exc.args[0] if isinstance(exc, KeyError) and exc.args else exc
-        print(f"probseg {args.command}: error: {msg}", file=sys.stderr)
+    except (ValueError, KeyError, OSError) as exc:
+        print(f"probseg {args.command}: error: {_message(exc)}", file=sys.stderr)
         return 2
     parser.error(f"unknown command {args.command}")
     return 2

@@ -43,7 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
-from probseg._io import atomic_writer
+from probseg._io import atomic_writer, check_writable
 from probseg._validation import check_dt
 from probseg.recording_set import (
     Recording,
@@ -133,7 +133,8 @@ def write_segments(path, boundaries, labels=None, n_steps: int | None = None) ->
     ----------
     path : str or Path
         The segments file, or the recording's stem or CSV (``run_01`` or
-        ``run_01.csv`` become ``run_01.segments.json``).
+        ``run_01.csv`` become ``run_01.segments.json``). Missing parent
+        folders are created.
     boundaries : array-like of int, shape (n_boundaries,)
         Interior boundaries ``0 < b < n_steps``.
     labels : list of str, optional
@@ -355,7 +356,7 @@ def save_recordings(
     Parameters
     ----------
     path : str or Path
-        The folder; created when absent.
+        The folder; created (with its missing parents) when absent.
     recordings : RecordingSet or list of Recording
         A set supplies the defaults of the folder's fields below.
     dt : float or None, optional
@@ -435,7 +436,9 @@ def save_recordings(
                 f"{folder} holds recording files that are not in the new set: {stale}; "
                 "remove them first (they would be loaded back)"
             )
-    folder.mkdir(parents=True, exist_ok=True)
+    # refused at once when the folder cannot be written (it lies below a regular
+    # file, for instance); the writes below create it and its missing parents
+    check_writable(folder / META_FILE)
 
     per = {}
     for r in rs.recordings:

@@ -117,3 +117,46 @@ def test_compare_preview_runs_tiny(tmp_path, regime):
     assert (tmp_path / "dataset_preview.png").stat().st_size > 10_000
     summary = json.loads((tmp_path / "dataset_summary.json").read_text())
     assert summary["dataset"]["n_tasks"] == 4
+
+
+# --------------------------------------------------------------------------- --out checked first
+def test_generate_checks_out_before_generating(tmp_path, capsys, monkeypatch):
+    import probseg.stitch
+
+    def no_generation(*args, **kwargs):
+        raise AssertionError("generated although --out cannot be written")
+
+    monkeypatch.setattr(probseg.stitch, "stitch", no_generation)
+    (tmp_path / "plain").write_text("a file")
+    (tmp_path / "folder").mkdir()
+    for out, why in (
+        (tmp_path / "plain" / "x.npz", "plain is a file, not a folder"),
+        (tmp_path / "plain" / "a" / "b" / "x.npz", "plain is a file, not a folder"),
+        (tmp_path / "folder", "is a folder"),
+    ):
+        rc = main(["generate", "--n", "2", "--out", str(out), "--no-progress"])
+        assert rc == 2
+        err = capsys.readouterr().err
+        assert f"{out}: " in err and why in err and "Errno" not in err
+    # refused before the library is even looked up
+    rc = main(["generate", "--library", "nowhere", "--n", "2", "--out", str(tmp_path / "folder")])
+    assert rc == 2 and "unknown library" not in capsys.readouterr().err
+
+
+def test_generate_into_a_missing_folder_creates_it(tmp_path, capsys):
+    out = tmp_path / "missing_dir" / "x.npz"
+    assert main(["generate", "--n", "2", "--out", str(out), "--no-progress"]) == 0
+    capsys.readouterr()
+    assert len(SegmentationDataset.load(out)) == 2
+
+
+def test_library_and_fit_check_out_first(tmp_path, capsys):
+    (tmp_path / "plain").write_text("a file")
+    bad = tmp_path / "plain" / "lib.npz"
+    assert main(["library", "--library", "nowhere", "--out", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and "unknown library" not in err
+    rc = main(["fit", "--segmenter", "nope", "--data", "none.npz", "--out", str(tmp_path)])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert f"{tmp_path}: is a folder" in err and "unknown segmenter" not in err

@@ -212,7 +212,8 @@ def test_segment_clear_errors(data, tmp_path, capsys):
     # a trajectory with another DoF count than the model's
     np.save(tmp_path / "two_dofs.npy", np.zeros((50, 2)))
     assert main(["segment", "--model", str(model), str(tmp_path / "two_dofs.npy")]) == 2
-    assert "3 DoFs" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "3 DoFs" in err and "two_dofs.npy" in err
     # a data set is not a model
     assert main(["segment", "--model", str(root / "train.npz"), str(root / "recs")]) == 2
     assert "not a saved segmenter" in capsys.readouterr().err
@@ -239,3 +240,47 @@ def test_python_dash_m_segment(data, tmp_path):
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     assert len(json.loads(proc.stdout)["outputs"]) == 3
+
+
+def test_segment_a_csv_of_the_wrong_width_names_the_file_and_the_counts(data, tmp_path, capsys):
+    _, _, model = data  # fitted on 3 columns (x, y, z)
+    for cols in (["x", "y"], ["x", "y", "z", "w"]):
+        csv_path = tmp_path / f"width{len(cols)}.csv"
+        rows = [",".join(cols)] + [",".join(["0.5"] * len(cols))] * 40
+        csv_path.write_text("\n".join(rows) + "\n")
+        assert main(["segment", "--model", str(model), str(csv_path)]) == 2
+        err = capsys.readouterr().err
+        assert str(csv_path) in err
+        assert "expected 3 columns" in err and f"found {len(cols)}" in err
+        assert not (tmp_path / f"width{len(cols)}.segments.json").exists()
+
+
+def test_segment_a_recordings_folder_of_the_wrong_width(data, tmp_path, capsys):
+    _, _, model = data
+    rec = Recording.from_boundaries("wide", np.zeros((60, 2)), [30], ["a", "b"])
+    save_recordings(tmp_path / "recs2", [rec], dt=0.01, dof_names=["u", "v"])
+    out = tmp_path / "pred"
+    args = ["segment", "--model", str(model), str(tmp_path / "recs2"), "--out", str(out)]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert str(tmp_path / "recs2" / "wide.csv") in err
+    assert "expected 3 columns" in err and "found 2" in err
+    assert not out.exists()  # refused before anything is written
+
+
+def test_segment_a_data_set_of_the_wrong_width(data, tmp_path, capsys):
+    _, _, model = data
+    ds = SegmentationDataset.from_trajectories([np.zeros((50, 5))], dt=0.01)
+    ds.save(tmp_path / "five.npz")
+    assert main(["segment", "--model", str(model), str(tmp_path / "five.npz")]) == 2
+    err = capsys.readouterr().err
+    assert "five.npz" in err and "expected 3 columns" in err and "found 5" in err
+
+
+def test_segment_a_corrupt_trajectory_file(data, tmp_path, capsys):
+    _, _, model = data
+    for name in ("junk.npz", "junk.npy"):
+        (tmp_path / name).write_bytes(np.random.default_rng(3).bytes(512))
+        assert main(["segment", "--model", str(model), str(tmp_path / name)]) == 2
+        err = capsys.readouterr().err
+        assert name in err and "corrupt or foreign" in err and "allow_pickle" not in err

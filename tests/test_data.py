@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import os
 import zipfile
 
 import numpy as np
@@ -394,3 +395,64 @@ def test_large_float32_dataset_is_not_copied_needlessly():
     assert ds.view_array() is buf
     assert np.shares_memory(ds[100:200].view_array(), buf)
     assert all(np.shares_memory(t, buf) for t in ds.trajectories()[:10])
+
+
+# --------------------------------------------------------------------------- save paths
+def test_save_creates_missing_parent_folders(tmp_path):
+    ds, _ = _make(n=3)
+    path = ds.save(tmp_path / "missing_dir" / "deeper" / "x.npz")
+    assert path == tmp_path / "missing_dir" / "deeper" / "x.npz"
+    _assert_same(ds, SegmentationDataset.load(path))
+
+
+def test_save_refuses_unwritable_paths_naming_them(tmp_path):
+    ds, _ = _make(n=2)
+    (tmp_path / "plain").write_text("a file, not a folder")
+    target = tmp_path / "plain" / "x.npz"
+    with pytest.raises(NotADirectoryError, match=r"plain/x\.npz.*plain is a file"):
+        ds.save(target)
+    (tmp_path / "folder.npz").mkdir()
+    with pytest.raises(IsADirectoryError, match=r"folder\.npz: is a folder"):
+        ds.save(tmp_path / "folder.npz")
+    # the message names the user's path, never a hidden temporary file
+    for bad in (target, tmp_path / "folder.npz"):
+        with pytest.raises(OSError) as info:
+            ds.save(bad)
+        assert ".tmp" not in str(info.value) and str(bad) in str(info.value)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["folder.npz", "plain"]
+    assert list((tmp_path / "folder.npz").iterdir()) == []
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root may write into read-only folders")
+def test_save_into_a_read_only_folder_names_the_path(tmp_path):
+    ds, _ = _make(n=2)
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o500)
+    try:
+        with pytest.raises(PermissionError, match=r"ro/x\.npz"):
+            ds.save(ro / "x.npz")
+    finally:
+        ro.chmod(0o700)
+
+
+# --------------------------------------------------------------------------- load errors
+def test_load_errors_name_the_file_and_never_suggest_pickle(tmp_path):
+    rnd = tmp_path / "random.npz"
+    rnd.write_bytes(np.random.default_rng(1).bytes(4096))
+    with pytest.raises(ValueError, match=r"random\.npz: not a probseg SegmentationDataset") as info:
+        SegmentationDataset.load(rnd)
+    assert "corrupt or foreign" in str(info.value) and "pickle" not in str(info.value)
+    # an archive with a pickled object array (numpy would advise allow_pickle)
+    obj = tmp_path / "objects.npz"
+    np.savez(obj, format=np.array(FORMAT_TAG), header=np.array([{"a": 1}], dtype=object))
+    with pytest.raises(
+        ValueError, match=r"objects\.npz: not a probseg SegmentationDataset"
+    ) as info:
+        SegmentationDataset.load(obj)
+    assert "allow_pickle" not in str(info.value)
+    # a missing file is a FileNotFoundError naming it; a folder is refused as well
+    with pytest.raises(FileNotFoundError, match=r"nope\.npz"):
+        SegmentationDataset.load(tmp_path / "sub" / "nope.npz")
+    with pytest.raises(IsADirectoryError, match=str(tmp_path.name)):
+        SegmentationDataset.load(tmp_path)

@@ -399,3 +399,29 @@ def test_resample_recordings_brings_every_recording_to_the_folder_rate():
     assert got.boundaries.tolist() == [100]  # sample 50 at 0.02 s is sample 100 at 0.01 s
     sub = resample_recordings(rs, [1])
     assert [r.name for r in sub] == ["slow"]
+
+
+# --------------------------------------------------------------------------- #
+# writers create parent folders, and refuse unwritable paths naming them
+# --------------------------------------------------------------------------- #
+def test_writers_create_missing_parent_folders(tmp_path):
+    path = write_segments(tmp_path / "a" / "b" / "run_01", [4], ["p", "q"], n_steps=10)
+    assert path == tmp_path / "a" / "b" / "run_01.segments.json"
+    assert read_segments(path, 10) == [(0, 4, "p"), (4, 10, "q")]
+    rs = load_recordings(_small_folder(tmp_path / "recs"))
+    out = save_recordings(tmp_path / "x" / "y" / "copy", rs)
+    assert load_recordings(out).names == rs.names
+
+
+def test_writers_refuse_a_path_below_a_file(tmp_path):
+    (tmp_path / "plain").write_text("not a folder")
+    with pytest.raises(NotADirectoryError, match="plain"):
+        write_segments(tmp_path / "plain" / "run_01", [4], n_steps=10)
+    rs = load_recordings(_small_folder(tmp_path / "recs"))
+    with pytest.raises(NotADirectoryError, match=r"plain.*is a file, not a folder"):
+        save_recordings(tmp_path / "plain" / "sub" / "copy", rs)
+    (tmp_path / "d" / "run_02.segments.json").mkdir(parents=True)
+    with pytest.raises(IsADirectoryError, match="run_02.segments.json"):
+        write_segments(tmp_path / "d" / "run_02", [4], n_steps=10)
+    leftovers = [p.name for p in (tmp_path / "d").iterdir()]
+    assert leftovers == ["run_02.segments.json"]  # no temporary file left behind

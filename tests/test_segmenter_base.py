@@ -328,3 +328,41 @@ def test_save_load(tmp_path, monkeypatch):
         Segmenter.load(tmp_path / "junk.npz")
     with pytest.raises(ValueError, match="does not exist"):
         Segmenter.load(tmp_path / "missing.npz")
+
+
+# ------------------------------------------------------------- load errors
+def test_load_of_a_missing_file_is_a_file_not_found_error_naming_it(tmp_path):
+    path = tmp_path / "models" / "absent.npz"
+    with pytest.raises(FileNotFoundError, match=r"absent\.npz: file does not exist") as info:
+        Segmenter.load(path)
+    assert str(path) in str(info.value)
+    # still a ValueError as well, for callers that caught that before
+    assert isinstance(info.value, ValueError)
+    with pytest.raises(FileNotFoundError, match="absent.npz"):
+        LevelSegmenter.load(path)
+
+
+def test_load_of_random_bytes_says_it_is_not_a_probseg_file(tmp_path):
+    rnd = tmp_path / "random.npz"
+    rnd.write_bytes(np.random.default_rng(0).bytes(2048))
+    for loader in (Segmenter, LevelSegmenter):
+        with pytest.raises(ValueError, match=r"random\.npz: not a probseg file") as info:
+            loader.load(rnd)
+        msg = str(info.value)
+        assert "corrupt or foreign" in msg and "pickle" not in msg
+    # a zip archive with a pickled object array: no advice to load it unsafely
+    obj = tmp_path / "objects.npz"
+    np.savez(obj, __meta__=np.array([{"format": "probseg.Segmenter"}], dtype=object))
+    with pytest.raises(ValueError, match=r"objects\.npz: not a probseg file") as info:
+        Segmenter.load(obj)
+    assert "allow_pickle" not in str(info.value)
+    # a single .npy array, an empty file and a folder
+    np.save(tmp_path / "one.npy", np.zeros(3))
+    with pytest.raises(ValueError, match=r"one\.npy: not a probseg file.*single \.npy"):
+        Segmenter.load(tmp_path / "one.npy")
+    (tmp_path / "empty.npz").write_bytes(b"")
+    with pytest.raises(ValueError, match=r"empty\.npz: not a probseg file.*empty"):
+        Segmenter.load(tmp_path / "empty.npz")
+    (tmp_path / "dir.npz").mkdir()
+    with pytest.raises(IsADirectoryError, match=r"dir\.npz: is a folder"):
+        Segmenter.load(tmp_path / "dir.npz")
