@@ -383,7 +383,7 @@ def test_smooth_ties_the_velocity_of_the_positions_only(recset_force, monkeypatc
 
 
 def test_base_fit_recordings_tells_stitching_which_columns_are_positions(recset_force, monkeypatch):
-    import probseg.simreal.tasks as tr
+    import probseg.simreal as tr
     from probseg.segmenters.base import Segmenter
 
     seen = []
