@@ -334,7 +334,8 @@ def test_neural_detector_reads_an_extra_signal(recset_force, tmp_path):
 def test_duration_prior_is_the_small_sample_predictive():
     from scipy import stats
 
-    from probseg.segmenters.neural import _slot_log_normals, log_duration_density
+    from probseg.segmenters.neural import log_duration_density
+    from probseg.segmenters.neural.segmenter import _slot_log_normals
 
     index = {"a": 0, "b": 1}
     labels = [["a", "b"], ["a", "b"], ["a", "b"], ["b", "a"]]
@@ -371,7 +372,7 @@ def test_duration_prior_is_the_small_sample_predictive():
 
 
 def test_duration_prior_decoding_in_blocks_is_the_same(monkeypatch):
-    import probseg.segmenters.neural as nm
+    import probseg.segmenters.neural.segmenter as nm
 
     rng = np.random.default_rng(6)
     t = 400
@@ -454,7 +455,7 @@ def test_transfer_benchmark_selects_on_the_training_groups(tmp_path, recset):
 def test_mix_outputs_averages_the_members_probabilities():
     from scipy.special import expit, logit, softmax
 
-    from probseg.segmenters.neural import _mix_outputs
+    from probseg.segmenters.neural.segmenter import _mix_outputs
 
     rng = np.random.default_rng(3)
     outs = [rng.normal(0, 4, size=(4, 50)) for _ in range(3)]

@@ -70,10 +70,10 @@ from pathlib import Path
 import numpy as np
 from scipy.special import gammaln
 
-from .._validation import seconds_to_samples
-from ..metrics import f_score
-from ..simreal import STITCH_OPTIONS, parse_options
-from .base import Segmenter, checked_boundaries, peaks_to_boundaries, resample
+from ..._validation import seconds_to_samples
+from ...metrics import f_score
+from ...simreal import STITCH_OPTIONS, parse_options
+from ..base import Segmenter, checked_boundaries, peaks_to_boundaries, resample
 
 #: options of the recordings pipeline: the data options of
 #: :func:`probseg.simreal.stitch_like` and the detector's own (``calibrate``,
@@ -1178,7 +1178,7 @@ class NeuralSegmenter(Segmenter):
         -------
         self
         """
-        from ..simreal import AugmentConfig, augment, stitch_like
+        from ...simreal import AugmentConfig, augment, stitch_like
 
         self._validate()
         opts = set(parse_transfer(self.transfer))
@@ -1347,7 +1347,7 @@ class NeuralSegmenter(Segmenter):
     def _save_checkpoint(self, path: Path, fingerprint, net, opt, sched, state) -> None:
         import torch
 
-        from .._io import atomic_writer
+        from ..._io import atomic_writer
 
         payload = {
             "fingerprint": fingerprint,
