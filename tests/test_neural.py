@@ -1,5 +1,8 @@
 """NeuralSegmenter: learning, batching independence, persistence, resume and bad input."""
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 from conftest import toy_demos
@@ -198,15 +201,15 @@ def test_ensemble_fit_shares_the_split_and_averages(data, fitted):
     ens = NeuralSegmenter(**TINY, ensemble=2).fit(train)
     # member 0 is the model ensemble=1 trains; member 1 has seed 1 and the same split
     np.testing.assert_array_equal(
-        np.concatenate(ens._own_outputs(test.trajectories(), 0.01)[0]),
-        np.concatenate(fitted._own_outputs(test.trajectories(), 0.01)[0]),
+        np.concatenate(ens._member_logits(test.trajectories(), 0.01)[0]),
+        np.concatenate(fitted._member_logits(test.trajectories(), 0.01)[0]),
     )
     assert len(ens.members_) == 2 and ens.members_[0].net_ is ens.net_
     assert ens.members_[1].seed == 1 and ens.members_[1].n_dofs_ == 3
     X = test.trajectories()
-    p0 = [1 / (1 + np.exp(-o[0])) for o in fitted._own_outputs(X, 0.01)]
-    p1 = [1 / (1 + np.exp(-o[0])) for o in ens.members_[1]._own_outputs(X, 0.01)]
-    for a, b, c in zip(ens._outputs(X, 0.01), p0, p1, strict=True):
+    p0 = [1 / (1 + np.exp(-o[0])) for o in fitted._member_logits(X, 0.01)]
+    p1 = [1 / (1 + np.exp(-o[0])) for o in ens.members_[1]._member_logits(X, 0.01)]
+    for a, b, c in zip(ens._model_logits(X, 0.01), p0, p1, strict=True):
         np.testing.assert_allclose(1 / (1 + np.exp(-a[0])), (b + c) / 2, rtol=1e-6, atol=1e-7)
     assert not np.allclose(p0[0], p1[0], atol=1e-3)  # two different networks
     assert f_score(test.boundaries, ens.predict(test), margin_s=0.1, dt=0.01).f >= 0.9
@@ -231,3 +234,23 @@ def test_a_file_of_format_1_still_loads(tmp_path, data, fitted):
     save_npz(tmp_path / "future.npz", arrays, meta)
     with pytest.raises(ValueError, match="format 7; expected 1 or 2"):
         Segmenter.load(tmp_path / "future.npz")
+
+
+def test_a_model_file_of_the_single_module_layout_predicts_as_before():
+    """A model saved when the detector was one module (commit c7c59fa) still loads and
+    predicts the boundaries it predicted then, and names the class by its public path."""
+    from probseg._io import load_npz
+    from probseg.segmenters.base import FORMAT, SCHEMA_VERSION
+
+    legacy = Path(__file__).parent / "data" / "legacy"
+    _arrays, meta = load_npz(legacy / "neural.npz", FORMAT, SCHEMA_VERSION)
+    assert meta["class"] == "probseg.segmenters.neural:NeuralSegmenter"
+    with np.load(legacy / "inputs.npz") as f:
+        X = [f[f"arr_{i}"] for i in range(len([k for k in f.files if k.startswith("arr_")]))]
+        dt = float(f["dt"])
+    expected = json.loads((legacy / "predictions.json").read_text())["neural"]
+    seg = Segmenter.load(legacy / "neural.npz")
+    assert type(seg) is NeuralSegmenter
+    assert [b.tolist() for b in seg.predict(X, dt=dt)] == expected
+    # saved again, the file names the same class path
+    assert f"{type(seg).__module__}:{type(seg).__qualname__}" == meta["class"]

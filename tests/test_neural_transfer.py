@@ -335,13 +335,13 @@ def test_duration_prior_is_the_small_sample_predictive():
     from scipy import stats
 
     from probseg.segmenters.neural import log_duration_density
-    from probseg.segmenters.neural.segmenter import _slot_log_normals
+    from probseg.segmenters.neural.decoding import slot_log_normals
 
     index = {"a": 0, "b": 1}
     labels = [["a", "b"], ["a", "b"], ["a", "b"], ["b", "a"]]
     bounds = [np.array([100]), np.array([110]), np.array([90]), np.array([40])]
     lengths = [300, 320, 280, 100]
-    got = _slot_log_normals(("a", "b"), labels, bounds, lengths, 1.0, index)
+    got = slot_log_normals(("a", "b"), labels, bounds, lengths, 1.0, index)
     la = np.log([100, 110, 90])
     # Student t with n - 1 = 2 dof, scale s * sqrt(1 + 1/n), s floored at 0.1
     assert got[0][0] == pytest.approx(la.mean()) and got[0][2] == 2.0
@@ -349,9 +349,9 @@ def test_duration_prior_is_the_small_sample_predictive():
     lb = np.log([200, 210, 190])
     assert got[1][1] == pytest.approx(max(lb.std(ddof=1), 0.1) * np.sqrt(4 / 3))
     # a sequence seen once: normal with the fixed spread
-    once = _slot_log_normals(("b", "a"), labels, bounds, lengths, 1.0, index)
+    once = slot_log_normals(("b", "a"), labels, bounds, lengths, 1.0, index)
     assert once == [[pytest.approx(np.log(40)), 0.3], [pytest.approx(np.log(60)), 0.3]]
-    assert _slot_log_normals(("a",), labels, bounds, lengths, 1.0, index) is None
+    assert slot_log_normals(("a",), labels, bounds, lengths, 1.0, index) is None
     # the densities are those of scipy, over d (Jacobian 1/d), and integrate to 1
     d = np.linspace(1, 2000, 400001)
     for par in ([np.log(100), 0.2], [np.log(100), 0.2, 2.0]):
@@ -372,7 +372,7 @@ def test_duration_prior_is_the_small_sample_predictive():
 
 
 def test_duration_prior_decoding_in_blocks_is_the_same(monkeypatch):
-    import probseg.segmenters.neural.segmenter as nm
+    import probseg.segmenters.neural.decoding as nm
 
     rng = np.random.default_rng(6)
     t = 400
@@ -455,12 +455,12 @@ def test_transfer_benchmark_selects_on_the_training_groups(tmp_path, recset):
 def test_mix_outputs_averages_the_members_probabilities():
     from scipy.special import expit, logit, softmax
 
-    from probseg.segmenters.neural.segmenter import _mix_outputs
+    from probseg.segmenters.neural.ensemble import mix_outputs
 
     rng = np.random.default_rng(3)
     outs = [rng.normal(0, 4, size=(4, 50)) for _ in range(3)]
     outs[0][0, :5] = [40.0, -40.0, 800.0, -800.0, 0.0]  # saturated logits stay finite
-    mix = _mix_outputs(outs)
+    mix = mix_outputs(outs)
     assert mix.shape == (4, 50) and np.all(np.isfinite(mix))
     pb = np.mean([expit(o[0]) for o in outs], axis=0)
     np.testing.assert_allclose(expit(mix[0]), pb, rtol=1e-12, atol=1e-15)
@@ -469,7 +469,7 @@ def test_mix_outputs_averages_the_members_probabilities():
     np.testing.assert_allclose(softmax(mix[1:], axis=0), pl, rtol=1e-10)
     np.testing.assert_allclose(np.exp(mix[1:]).sum(axis=0), 1.0, rtol=1e-12)
     # one member: its own probabilities
-    one = _mix_outputs(outs[1:2])
+    one = mix_outputs(outs[1:2])
     np.testing.assert_allclose(expit(one[0]), expit(outs[1][0]), rtol=1e-12)
     np.testing.assert_allclose(softmax(one[1:], axis=0), softmax(outs[1][1:], axis=0))
 

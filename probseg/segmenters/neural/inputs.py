@@ -1,0 +1,217 @@
+"""Input features of the neural detector: kinematics, speed channels, periodicity, signals.
+
+Every trajectory enters the network as per-step channels computed from its
+Cartesian positions (the first :data:`POSITION_COLUMNS` columns) and any
+extra signals after them (a measured force, a gripper opening):
+
+* ``"kinematic"``: position relative to the mean, velocity, acceleration,
+  speed;
+* ``"speed"``: those and three channels that expose the speed whatever its
+  scale (relative to the trajectory's 95th percentile, its log, a running
+  mean);
+* ``"motion"``: the ``"speed"`` channels without the position;
+* ``"periodic"``: the ``"speed"`` channels and :func:`periodicity`, a local
+  autocorrelation score of the velocity that tells a repeated stroke or
+  circle from a single reach.
+
+Each extra signal adds its value and its rate of change, or, with
+``signals="norm"``, each 3-vector its norm and the norm's rate of change.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = [
+    "FEATURE_SETS",
+    "PERIODIC_LAGS_S",
+    "PERIODIC_WINDOW_S",
+    "POSITION_COLUMNS",
+    "SIGNAL_MODES",
+    "features",
+    "n_features",
+    "periodicity",
+]
+
+
+#: channels of every feature set for the three position columns alone
+FEATURE_SETS = {"kinematic": 10, "speed": 13, "motion": 10, "periodic": 15}
+#: the first columns of a trajectory are Cartesian positions; any further
+#: columns are extra signals (a force, a gripper opening), see :func:`features`
+POSITION_COLUMNS = 3
+
+#: ``"periodic"`` features: window and lags of the local autocorrelation (seconds)
+PERIODIC_WINDOW_S = 4.0
+PERIODIC_LAGS_S = (0.3, 3.0)
+
+
+def _moving_mean(a: np.ndarray, w: int) -> np.ndarray:
+    """Running mean of ``a`` over ``w`` samples, the ends padded with the edge values."""
+    if w <= 1 or len(a) < 2:
+        return a
+    c = np.cumsum(np.pad(a, (w // 2 + 1, w - 1 - w // 2), mode="edge"))
+    return (c[w:] - c[:-w])[: len(a)] / w
+
+
+def periodicity(v: np.ndarray, window: int, lags: tuple[int, int]) -> np.ndarray:
+    """How much the movement around every step repeats itself, and at what lag.
+
+    ``r_l(t)`` is the normalised correlation of the velocity with itself ``l``
+    steps later, over the pairs whose midpoint lies within ``window`` steps
+    centred on ``t``. A repeated stroke or circle correlates at its period
+    ``l`` and anti-correlates at half of it, which a single reach (its
+    velocity keeps one direction) never does, so the score is ``max_l
+    min(r_l, -r_{l/2})`` over ``l`` in ``lags``: near 1 inside an
+    oscillation, at most 0 in a reach or a rest.
+
+    Parameters
+    ----------
+    v : ndarray, shape (T, D)
+        Velocity.
+    window : int
+        Steps of the centred window.
+    lags : (int, int)
+        Smallest and largest period tried, in steps.
+
+    Returns
+    -------
+    ndarray, shape (T, 2)
+        The score and the best period over ``lags[1]`` (0 where no lag fits).
+    """
+    t = len(v)
+    lo, hi = max(2, int(lags[0])), max(2, int(lags[1]))
+    out = np.zeros((t, 2))
+    if t < lo + 2:
+        return out
+    e = (v * v).sum(axis=1)
+
+    def corr(lag):
+        n = t - lag
+        prod = (v[:n] * v[lag:]).sum(axis=1)
+        # pairs (tau, tau + lag) with midpoint tau + lag / 2 in [t - w/2, t + w/2]
+        start = np.clip(np.arange(t) - window // 2 - lag // 2, 0, n)
+        stop = np.clip(np.arange(t) + window // 2 - lag // 2 + 1, 0, n)
+        cp = np.concatenate([[0.0], np.cumsum(prod)])
+        ca = np.concatenate([[0.0], np.cumsum(e[:n])])
+        cb = np.concatenate([[0.0], np.cumsum(e[lag:])])
+        num = cp[stop] - cp[start]
+        den = np.sqrt(np.maximum((ca[stop] - ca[start]) * (cb[stop] - cb[start]), 1e-300))
+        r = np.where(stop - start > 0, num / den, 0.0)
+        return np.where(den > 1e-150, r, 0.0)
+
+    cache: dict[int, np.ndarray] = {}
+    best = np.full(t, -np.inf)
+    arg = np.zeros(t)
+    for lag in range(lo, min(hi, t - 2) + 1):
+        half = max(1, lag // 2)
+        for q in (lag, half):
+            if q not in cache:
+                cache[q] = corr(q)
+        score = np.minimum(cache[lag], -cache[half])
+        better = score > best
+        best = np.where(better, score, best)
+        arg = np.where(better, lag, arg)
+    out[:, 0] = np.where(np.isfinite(best), best, 0.0)
+    out[:, 1] = np.where(np.isfinite(best), arg / hi, 0.0)
+    return out
+
+
+#: how :func:`features` reads the columns after x y z
+SIGNAL_MODES = ("components", "norm")
+
+
+def features(
+    x: np.ndarray,
+    dt: float,
+    kind: str = "kinematic",
+    window: int | None = None,
+    signals: str = "components",
+) -> np.ndarray:
+    """Per-step features of one Cartesian trajectory.
+
+    Parameters
+    ----------
+    x : ndarray, shape (T, 3 + E)
+        Cartesian positions, then ``E >= 0`` extra signals (a measured
+        force, a gripper opening), read as ``signals`` says.
+    dt : float
+    kind : {"kinematic", "speed", "motion", "periodic"}
+        ``"kinematic"``: position minus its mean (3), velocity (3),
+        acceleration (3), speed (1). ``"speed"`` adds three channels that
+        expose the speed whatever its scale: the speed divided by the
+        trajectory's 95th-percentile speed, the log of that ratio (floored
+        at 1e-3) and its running mean over ``window`` samples (default
+        0.5 s), which stays high through an oscillation and drops in a rest.
+        ``"motion"``: the ``"speed"`` channels without the position, so the
+        input does not change when the workspace moves. ``"periodic"``: the
+        ``"speed"`` channels and the two of :func:`periodicity` (window
+        ``PERIODIC_WINDOW_S``, periods ``PERIODIC_LAGS_S``), which tell a
+        repeated stroke or circle from a single reach.
+    window : int, optional
+        Samples of the running mean (``"speed"`` and ``"motion"``).
+    signals : {"components", "norm"}
+        ``"components"``: every extra column adds two channels, its value and
+        its rate of change, after the position features. ``"norm"``: the
+        extra columns are 3-vectors (a force, a torque; ``E`` a multiple of
+        3), and each adds the norm and the norm's rate of change. The norm
+        does not change when the vector turns, as when the same tool presses
+        on a tilted surface, just as the speed does not when the workspace
+        turns.
+
+    Returns
+    -------
+    ndarray, shape (T, n_features(kind, E, signals)), float32
+    """
+    if kind not in FEATURE_SETS:
+        raise ValueError(f"features must be one of {tuple(FEATURE_SETS)}; got {kind!r}")
+    x = np.asarray(x)
+    if x.ndim != 2 or x.shape[1] < POSITION_COLUMNS:
+        raise ValueError(
+            f"x must have shape (T, {POSITION_COLUMNS} + n_extra): Cartesian positions first; "
+            f"got {x.shape}"
+        )
+    x, extra = x[:, :POSITION_COLUMNS], x[:, POSITION_COLUMNS:]
+    extra = _signal_values(extra, signals)
+    pos = x - x.mean(axis=0, keepdims=True)
+    vel = np.gradient(x, dt, axis=0) if len(x) > 1 else np.zeros_like(x)
+    acc = np.gradient(vel, dt, axis=0) if len(x) > 1 else np.zeros_like(x)
+    speed = np.linalg.norm(vel, axis=1, keepdims=True)
+    parts = [pos, vel, acc, speed] if kind != "motion" else [vel, acc, speed]
+    if kind in ("speed", "motion", "periodic"):
+        top = float(np.percentile(speed, 95)) if len(speed) else 0.0
+        rel = speed / top if top > 0 else np.zeros_like(speed)
+        w = int(window) if window is not None else max(1, int(round(0.5 / dt)))
+        parts += [rel, np.log(np.maximum(rel, 1e-3)), _moving_mean(rel[:, 0], w)[:, None]]
+    if kind == "periodic":
+        # window and lags in seconds; steps when ``window`` is given (no dt)
+        per_s = 1.0 / dt if window is None else w / 0.5
+        lags = (PERIODIC_LAGS_S[0] * per_s, PERIODIC_LAGS_S[1] * per_s)
+        parts.append(periodicity(vel, max(3, int(round(PERIODIC_WINDOW_S * per_s))), lags))
+    if extra.shape[1]:
+        rate = np.gradient(extra, dt, axis=0) if len(x) > 1 else np.zeros_like(extra)
+        parts += [extra, rate]
+    return np.concatenate(parts, axis=1).astype(np.float32)
+
+
+def _signal_values(extra: np.ndarray, signals: str) -> np.ndarray:
+    """The extra columns as :func:`features` reads them (see ``signals`` there)."""
+    if signals not in SIGNAL_MODES:
+        raise ValueError(f"signals must be one of {SIGNAL_MODES}; got {signals!r}")
+    if signals == "components" or extra.shape[1] == 0:
+        return extra
+    if extra.shape[1] % 3:
+        raise ValueError(
+            f'signals="norm" reads the columns after x y z as 3-vectors; there are '
+            f"{extra.shape[1]}, not a multiple of 3"
+        )
+    return np.linalg.norm(extra.reshape(len(extra), -1, 3), axis=2)
+
+
+def n_features(kind: str, n_extra: int = 0, signals: str = "components") -> int:
+    """Channels of :func:`features` for ``n_extra`` signals beside the positions."""
+    if kind not in FEATURE_SETS:
+        raise ValueError(f"features must be one of {tuple(FEATURE_SETS)}; got {kind!r}")
+    if signals not in SIGNAL_MODES:
+        raise ValueError(f"signals must be one of {SIGNAL_MODES}; got {signals!r}")
+    n = int(n_extra) if signals == "components" else int(n_extra) // 3
+    return FEATURE_SETS[kind] + 2 * n
