@@ -291,6 +291,16 @@ class Segmenter(abc.ABC):
         -------
         self
         """
+        X, boundaries, labels, dt = self._fit_inputs(X, boundaries, labels, dt)
+        self._fit(X, boundaries, labels, dt)
+        self._fitted_on(X, dt)
+        return self
+
+    def _fit_inputs(self, X, boundaries, labels, dt):
+        """The checks of :meth:`fit`: validated ``(X, boundaries, labels, dt)``.
+
+        For subclasses that train through another entry point than ``_fit``.
+        """
         X, dt, boundaries, labels = self._unpack(X, dt, boundaries, labels)
         X = self._check_X(X)
         if boundaries is not None:
@@ -309,10 +319,12 @@ class Segmenter(abc.ABC):
                         f"names; got {len(lab)}"
                     )
             labels = [[str(s) for s in lab] for lab in labels]
-        self._fit(X, boundaries, labels, dt)
+        return X, boundaries, labels, dt
+
+    def _fitted_on(self, X, dt) -> None:
+        """Record the DoF count and the rate of the training data (end of a fit)."""
         self.n_dofs_ = int(X[0].shape[1])
         self.dt_ = dt
-        return self
 
     @abc.abstractmethod
     def _fit(self, X: list[np.ndarray], boundaries, labels, dt: float | None) -> None:

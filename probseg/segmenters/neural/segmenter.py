@@ -358,19 +358,10 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
     ) -> NeuralSegmenter:
         """:meth:`fit`, with the feature set of ``features="auto"`` and the seed of the
         validation split given (None: ``seed``)."""
-        X, dt, boundaries, labels = self._unpack(X, dt, boundaries, labels)
-        X = self._check_X(X)
-        boundaries = checked_boundaries(X, boundaries)
-        if labels is not None:
-            if len(labels) != len(X) or any(
-                len(lab) != len(b) + 1 for lab, b in zip(labels, boundaries, strict=True)
-            ):
-                raise ValueError("labels must hold one name per segment of every trajectory")
-            labels = [[str(s) for s in lab] for lab in labels]
+        X, boundaries, labels, dt = self._fit_inputs(X, boundaries, labels, dt)
         seed = self.seed if split_seed is None else split_seed
         self._train(X, boundaries, labels, dt, auto_features=auto_features, split_seed=seed)
-        self.n_dofs_ = int(X[0].shape[1])
-        self.dt_ = dt
+        self._fitted_on(X, dt)
         return self
 
     def _train(self, X, boundaries, labels, dt, *, auto_features: str, split_seed: int) -> None:
