@@ -99,8 +99,6 @@ for _name, _members in ENSEMBLES.items():
     VARIANTS[_name] = (_m0["features"], _m0["transfer"])
 
 
-
-
 def _margins(recset):
     from probseg.signal import median_segment_length
 
