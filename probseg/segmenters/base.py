@@ -544,7 +544,17 @@ class Segmenter(abc.ABC):
 
         ``Segmenter.load`` accepts files of registered segmenters; a class's
         own ``load`` (``MySegmenter.load``) accepts files of that class. No
-        module named inside a file is imported unless it is registered.
+        module named inside a file is imported unless it is registered. Files
+        that name a class at a path of an earlier probseg layout (:data:`MOVED`)
+        load as the class at its current path.
+
+        Raises
+        ------
+        FileNotFoundError
+            ``path`` does not exist.
+        ValueError
+            The file is not a saved segmenter (corrupt, foreign, a data set,
+            another schema version or an unregistered class).
         """
         try:
             arrays, meta = load_npz(path, FORMAT, SCHEMA_VERSION)
