@@ -136,6 +136,7 @@ __all__ = [
     "label_ari",
     "label_scores",
     "adjusted_rand_index",
+    "bootstrap_f_interval",
 ]
 
 
@@ -648,3 +649,80 @@ def f_score_curve(
         f=col("f", np.float64),
         macro_f=col("macro_f", np.float64),
     )
+
+
+# --------------------------------------------------------------- uncertainty
+def bootstrap_f_interval(
+    tp,
+    fp,
+    fn,
+    groups=None,
+    n_boot: int = 2000,
+    level: float = 0.95,
+    seed: int = 0,
+) -> tuple[float, float]:
+    """Percentile bootstrap interval of the micro F-score over trajectories or groups.
+
+    The units (trajectories, or the groups they belong to: recordings of one
+    subject are drawn together) are resampled with replacement; each
+    resample's F is ``2 TP / (2 TP + FP + FN)`` of its summed counts (``0 / 0
+    := 1``, as everywhere in this module). With several runs (rows: seeds of
+    a stochastic segmenter, all scored on the same trajectories), a resample's
+    F is the mean of the runs' F on the same drawn units, so the interval
+    covers the spread over the data around the mean over seeds.
+
+    Parameters
+    ----------
+    tp, fp, fn : array-like of int, shape (n_traj,) or (n_runs, n_traj)
+        Per-trajectory counts (``BoundaryScore.per_trajectory``).
+    groups : sequence, optional
+        A group key per trajectory (default: every trajectory its own unit).
+    n_boot : int
+        Number of resamples.
+    level : float
+        Coverage of the interval, in (0, 1).
+    seed : int
+
+    Returns
+    -------
+    (float, float)
+        The ``(1 - level) / 2`` and ``(1 + level) / 2`` quantiles.
+    """
+    tp, fp, fn = (np.atleast_2d(np.asarray(a, dtype=np.float64)) for a in (tp, fp, fn))
+    if not (tp.shape == fp.shape == fn.shape) or tp.ndim != 2 or tp.shape[1] == 0:
+        raise ValueError(
+            "tp, fp and fn must have one shape, (n_traj,) or (n_runs, n_traj) with n_traj >= 1; "
+            f"got {tp.shape}, {fp.shape}, {fn.shape}"
+        )
+    if not (np.isfinite(tp).all() and np.isfinite(fp).all() and np.isfinite(fn).all()):
+        raise ValueError("tp, fp and fn must be finite counts")
+    if int(n_boot) != n_boot or n_boot < 1:
+        raise ValueError(f"n_boot must be a positive integer; got {n_boot}")
+    if not 0.0 < float(level) < 1.0:
+        raise ValueError(f"level must lie in (0, 1); got {level}")
+    n = tp.shape[1]
+    if groups is None:
+        inverse = np.arange(n)
+    else:
+        if len(groups) != n:
+            raise ValueError(f"groups must hold one key per trajectory ({n}); got {len(groups)}")
+        _, inverse = np.unique(np.asarray(groups, dtype=str), return_inverse=True)
+    n_units = int(inverse.max()) + 1
+
+    def per_unit(a):  # (n_runs, n_units): counts summed within each unit
+        out = np.zeros((a.shape[0], n_units))
+        np.add.at(out.T, inverse, a.T)
+        return out
+
+    tp_u, fp_u, fn_u = per_unit(tp), per_unit(fp), per_unit(fn)
+    rng = np.random.default_rng(seed)
+    draws = rng.integers(n_units, size=(int(n_boot), n_units))
+    weights = np.zeros((int(n_boot), n_units))
+    np.add.at(weights, (np.repeat(np.arange(int(n_boot)), n_units), draws.reshape(-1)), 1.0)
+    s_tp, s_fp, s_fn = weights @ tp_u.T, weights @ fp_u.T, weights @ fn_u.T  # (n_boot, n_runs)
+    den = 2.0 * s_tp + s_fp + s_fn
+    with np.errstate(invalid="ignore", divide="ignore"):
+        f = np.where(den > 0, 2.0 * s_tp / den, 1.0)
+    f = f.mean(axis=1)
+    lo, hi = np.quantile(f, [(1.0 - level) / 2.0, (1.0 + level) / 2.0])
+    return float(lo), float(hi)

@@ -525,3 +525,80 @@ def test_metrics_import_without_scikit_learn():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=False)
     assert out.returncode == 0, out.stderr
     assert float(out.stdout) == pytest.approx(ari_by_hand("aaaabbbbbb", "aaaaabbbbb"))
+
+
+# ------------------------------------------------------------ bootstrap interval
+def _naive_bootstrap(tp, fp, fn, groups, n_boot, level, seed):
+    """Resample units one by one with Python loops (the reference)."""
+    tp, fp, fn = (np.atleast_2d(np.asarray(a, dtype=float)) for a in (tp, fp, fn))
+    keys = sorted(set(map(str, groups)))
+    members = {k: [i for i, g in enumerate(groups) if str(g) == k] for k in keys}
+    rng = np.random.default_rng(seed)
+    draws = rng.integers(len(keys), size=(n_boot, len(keys)))
+    fs = []
+    for row in draws:
+        per_run = []
+        for r in range(tp.shape[0]):
+            a = b = c = 0.0
+            for u in row:
+                for i in members[keys[u]]:
+                    a += tp[r, i]
+                    b += fp[r, i]
+                    c += fn[r, i]
+            per_run.append(1.0 if 2 * a + b + c == 0 else 2 * a / (2 * a + b + c))
+        fs.append(np.mean(per_run))
+    return tuple(np.quantile(fs, [(1 - level) / 2, (1 + level) / 2]))
+
+
+def test_bootstrap_interval_equals_a_naive_resampling():
+    from probseg.metrics import bootstrap_f_interval
+
+    rng = np.random.default_rng(3)
+    tp = rng.integers(0, 8, (3, 11))
+    fp = rng.integers(0, 4, (3, 11))
+    fn = rng.integers(0, 4, (3, 11))
+    groups = ["a", "a", "b", "c", "c", "c", "d", "e", "f", "f", "g"]
+    got = bootstrap_f_interval(tp, fp, fn, groups, n_boot=300, level=0.9, seed=5)
+    ref = _naive_bootstrap(tp, fp, fn, groups, 300, 0.9, 5)
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12)
+    # one run, every trajectory its own unit
+    got1 = bootstrap_f_interval(tp[0], fp[0], fn[0], n_boot=200, seed=1)
+    ref1 = _naive_bootstrap(tp[0], fp[0], fn[0], [f"{i:02d}" for i in range(11)], 200, 0.95, 1)
+    np.testing.assert_allclose(got1, ref1, rtol=0, atol=1e-12)
+
+
+def test_bootstrap_interval_statistical_properties():
+    from probseg.metrics import bootstrap_f_interval
+
+    # identical units: every resample has the same F, the interval is a point
+    lo, hi = bootstrap_f_interval([3] * 6, [1] * 6, [2] * 6, n_boot=100)
+    assert lo == hi == pytest.approx(6 / 9)
+    # units that differ: the interval holds the point estimate and narrows with more units
+    rng = np.random.default_rng(0)
+
+    def width(n):
+        tp = rng.integers(0, 10, n)
+        fp = rng.integers(0, 6, n)
+        fn = rng.integers(0, 6, n)
+        lo, hi = bootstrap_f_interval(tp, fp, fn, n_boot=1000, seed=2)
+        f = 2 * tp.sum() / (2 * tp.sum() + fp.sum() + fn.sum())
+        assert lo <= f <= hi
+        return hi - lo
+
+    assert width(400) < 0.5 * width(20)
+    # groups drawn together: two groups with the same sums are one point again
+    lo, hi = bootstrap_f_interval([4, 0, 2, 2], [0, 2, 1, 1], [1, 1, 1, 1], ["x", "x", "y", "y"])
+    assert lo == hi
+
+
+def test_bootstrap_interval_bad_input():
+    from probseg.metrics import bootstrap_f_interval
+
+    with pytest.raises(ValueError, match="one shape"):
+        bootstrap_f_interval([1, 2], [1], [0, 0])
+    with pytest.raises(ValueError, match="one key per trajectory"):
+        bootstrap_f_interval([1, 2], [0, 0], [0, 0], groups=["a"])
+    with pytest.raises(ValueError, match="level"):
+        bootstrap_f_interval([1], [0], [0], level=1.0)
+    with pytest.raises(ValueError, match="finite"):
+        bootstrap_f_interval([np.nan], [0], [0])
