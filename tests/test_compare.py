@@ -81,6 +81,11 @@ def spy_module(tmp_path_factory):
             class StitchedSpy(Spy):
                 trains_on_stitched = True
 
+            class SeededSpy(Spy):
+                def __init__(self, seed=0):
+                    super().__init__(None, 3 + seed)
+                    self.seed = seed
+
             class LabelledSpy(Spy):
                 supervised = True
             """
@@ -370,3 +375,83 @@ def test_compare_runs_as_a_module():
     assert done.returncode == 0, done.stderr
     assert "--real PATH" in done.stdout and "--fresh" in done.stdout
     assert "leave-one-group-out" in done.stdout  # the package docstring
+
+
+def test_compare_real_seeds_and_bootstrap_intervals(tmp_path, toy_library, spy_module, monkeypatch):
+    from probseg.metrics import bootstrap_f_interval, f_score
+
+    monkeypatch.syspath_prepend(str(spy_module))
+    folder = make_recordings(toy_library, tmp_path / "recs")
+    args = ["--real", str(folder), "--out", str(tmp_path / "res"), "--no-progress"]
+    args += ["--segmenters", "uniform,compare_spies:SeededSpy", "--seeds", "0,1,2"]
+    assert compare.main(args) == 0
+    rows = [r for r in read_rows(tmp_path / "res" / "compare.csv") if r["headline"] == "True"]
+    spy = {r["seed"]: r for r in rows if r["segmenter"] == "compare_spies:SeededSpy"}
+    assert set(spy) == {"0", "1", "2", "mean"}
+    fs = [float(spy[s]["f"]) for s in "012"]
+    assert len(set(fs)) > 1  # the seeds really differ
+    mean = spy["mean"]
+    assert float(mean["f"]) == pytest.approx(np.mean(fs))
+    assert float(mean["f_seed_min"]) == min(fs) and float(mean["f_seed_max"]) == max(fs)
+    assert mean["n_seeds"] == "3"
+    # a segmenter without a seed setting runs once
+    uni = [r for r in rows if r["segmenter"] == "uniform"]
+    assert len(uni) == 1 and uni[0]["n_seeds"] == "1" and uni[0]["seed"] == ""
+    # the interval: a bootstrap over the held-out groups, of the mean over seeds
+    rs = load_recordings(folder)
+    tb = [r.boundaries for r in rs]
+    margin = int(np.floor(0.1 / 0.01 + 1e-9))
+    per = [
+        f_score(tb, [np.arange(1, k) * len(r.data) // k for r in rs], margin=margin).per_trajectory
+        for k in (3, 4, 5)
+    ]
+    want = bootstrap_f_interval(
+        [p.tp for p in per], [p.fp for p in per], [p.fn for p in per], rs.groups(), n_boot=2000
+    )
+    assert (float(mean["f_lo"]), float(mean["f_hi"])) == pytest.approx(want)
+    assert float(mean["f_lo"]) <= float(mean["f"]) <= float(mean["f_hi"])
+    md = (tmp_path / "res" / "compare.md").read_text()
+    assert "F 95% CI" in md and "(3 seeds)" in md
+    # the per-seed rows stay out of the headline table: one line per segmenter
+    assert md.count("| compare_spies:SeededSpy |") == 1
+    assert compare.main(args[:-2] + ["--seeds", "1,x"]) == 2
+
+
+def test_compare_real_suite_runs_every_folder(tmp_path, toy_library, capsys):
+    root = tmp_path / "root"
+    make_recordings(toy_library, root / "robot" / "wipe")
+    names = [f"{subject}_run{k}" for subject in ("anna", "ben") for k in range(3)]
+    make_recordings(toy_library, root / "people", groups=False, dt=None, names=names)
+    out = tmp_path / "res"
+    args = ["--real-suite", str(root), "--segmenters", "uniform,zvc", "--margin", "0.25"]
+    args += ["--suite-group-by", r"people=^([a-z]+)_", "--out", str(out), "--no-progress"]
+    assert compare.main(args) == 0
+    rows = read_rows(out / "compare.csv")
+    assert {(r["test_set"], r["train_set"]) for r in rows} == {
+        ("people", "people (2 folds)"),
+        ("wipe", "wipe (3 folds)"),
+    }
+    suite = (out / "suite.md").read_text()
+    lines = [ln for ln in suite.splitlines() if ln.startswith("| ")]
+    assert lines[0] == "| folder | margin | uniform | zvc |"
+    people = next(ln for ln in lines if ln.startswith("| people |"))
+    wipe = next(ln for ln in lines if ln.startswith("| wipe |"))
+    assert "4 % = " in people and "(2 %: " in people  # no dt: 4 % of the median segment
+    assert "0.25 s" in wipe and people.count("[") == 2 and wipe.count("[") == 2
+    # the suite's cell is the compare.csv row at that margin
+    want = next(
+        r
+        for r in rows
+        if r["test_set"] == "wipe" and r["segmenter"] == "zvc" and r["margin_s"] == "0.25"
+    )
+    assert f"{float(want['f']):.3f} [" in wipe.split("|")[4]
+    # errors: an empty root, an unknown folder, --real beside --real-suite
+    (tmp_path / "empty").mkdir()
+    base = ["--segmenters", "uniform", "--out", str(out), "--no-progress"]
+    assert compare.main(base + ["--real-suite", str(tmp_path / "empty")]) == 2
+    assert "no labelled-recordings folder" in capsys.readouterr().err
+    bad = base + ["--real-suite", str(root), "--suite-group-by", "nope=x"]
+    assert compare.main(bad) == 2
+    assert "no folder 'nope'" in capsys.readouterr().err
+    both = base + ["--real-suite", str(root), "--real", str(root / "people")]
+    assert compare.main(both) == 2

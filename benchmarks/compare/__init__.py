@@ -48,11 +48,30 @@ settings on them, the EM learner fits on them, and a segmenter that declares
 ``trains_on_stitched = True`` (the neural detector) trains on tasks stitched
 from a library of their labelled segments (``--stitched-n``, default the
 segmenter's own setting, e.g. ``neural.stitched_n``), with the options of
-its ``transfer`` setting (:mod:`probseg.transfer`).
+its ``transfer`` setting (:mod:`probseg.simreal`).
 Every test recording is predicted at its own ``dt``; scores are
 micro-averaged over the test recordings of all folds, each with its own
 ``dt``. ``fit_s`` is the mean time per fold (library and stitching
 included).
+
+``--real-suite ROOT`` runs every labelled-recordings folder under ``ROOT``
+(every folder holding a ``meta.json``; folder names must differ) the same
+way, with ``--suite-group-by NAME=REGEX`` for the folders whose groups come
+from their file names, and writes ``suite.md``: one row per folder, one
+column per segmenter, F at ``--margin`` (data without dt: at 4 % of the
+median segment, the 2 % figure beside it) with its interval.
+
+Uncertainty
+-----------
+Every F carries a 95 % percentile-bootstrap interval (``f_lo``, ``f_hi``;
+2,000 resamples): over the test trajectories of generated data, over the
+held-out groups of a cross-validation (recordings held out together are drawn
+together). ``--seeds 0,1,2`` (``--real``, ``--real-suite``) runs every
+segmenter that has a ``seed`` setting once per seed: a row set per seed and a
+summary (``seed = "mean"``) with the mean over seeds, their range
+(``f_seed_min``, ``f_seed_max``) and the bootstrap interval of the mean
+(every resample scores all seeds on the same drawn groups). Segmenters
+without a ``seed`` setting run once.
 
 Margins
 -------
@@ -68,11 +87,16 @@ Outputs (in ``--out``, default ``results/``)
     Long form, one row per segmenter, training set, test set and margin:
     ``segmenter, spec, train_set, test_set, n_test, margin_s, margin_samples,
     headline, precision, recall, f, tp, fp, fn, macro_f, fit_s,
-    predict_s_per_traj, n_primitives, label_ari, error``.
+    predict_s_per_traj, n_primitives, label_ari, error, seed, n_seeds, f_lo,
+    f_hi, f_seed_min, f_seed_max``.
 ``compare.md``
-    The settings (threads included) and the table at the headline margin.
+    The settings (threads included) and the table at the headline margin,
+    with the intervals and the range over seeds.
 ``compare_f_vs_margin.png``
-    F against the margin for every segmenter, one panel per test set.
+    F against the margin for every segmenter, one panel per test set, the
+    bootstrap interval as a band.
+``suite.md``
+    ``--real-suite``: the folders x segmenters table.
 ``real_folds.jsonl``
     ``--real``: one line per finished (segmenter, folder, fold) with its
     predictions and times. A rerun with the same data, segmenter settings

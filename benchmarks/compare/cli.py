@@ -23,9 +23,11 @@ from benchmarks.compare.report import (
     headline_table,
     plot_curves,
     print_table,
+    suite_table,
     write_csv,
     write_md,
     write_preview,
+    write_suite,
 )
 from benchmarks.compare.scoring import HEADLINE_MARGIN_S, Result
 from benchmarks.compare.segmenters import Entry, parse_params, resolve_segmenters
@@ -93,6 +95,28 @@ def build_parser(description: str | None = None) -> argparse.ArgumentParser:
     )
     ap.add_argument("--group-by", default=None, metavar="REGEX", help="CV groups from file names")
     ap.add_argument(
+        "--real-suite",
+        default=None,
+        metavar="ROOT",
+        help="run every labelled-recordings folder under ROOT (a folder with a meta.json) and "
+        "write OUT/suite.md: folders x segmenters, F at --margin (data without dt: at 4 %% "
+        "of the median segment) with 95 %% intervals",
+    )
+    ap.add_argument(
+        "--suite-group-by",
+        action="append",
+        default=None,
+        metavar="FOLDER=REGEX",
+        help="--real-suite: CV groups from file names for the folder of that name; repeatable",
+    )
+    ap.add_argument(
+        "--seeds",
+        default=None,
+        metavar="S,S,...",
+        help="--real and --real-suite: run every segmenter that has a seed setting once per "
+        "seed and report the mean, the range over seeds and the interval of the mean",
+    )
+    ap.add_argument(
         "--stitched-n",
         type=int,
         default=None,
@@ -139,11 +163,25 @@ def main(argv=None, description: str | None = None) -> int:
         entries = [Entry(s, s, params[s]) for s in specs]
         for e in entries:
             e.cls  # noqa: B018 - fail early on an unknown name
+        args.seeds = parse_seeds(args.seeds)
+        suite = suite_folders(args.real_suite) if args.real_suite else []
+        if suite and args.real:
+            raise ValueError("give --real or --real-suite, not both")
+        suite_groups = parse_suite_groups(args.suite_group_by, suite)
         for p in args.real or []:
             require_folder(p)
         result = Result()
         out.mkdir(parents=True, exist_ok=True)
-        if args.real:
+        if suite:
+            for p in suite:
+                run_real(
+                    argparse.Namespace(**{**vars(args), "group_by": suite_groups.get(p.name)}),
+                    str(p),
+                    entries,
+                    result,
+                    out,
+                )
+        elif args.real:
             for p in args.real:
                 run_real(args, p, entries, result, out)
         else:
@@ -161,6 +199,11 @@ def main(argv=None, description: str | None = None) -> int:
     write_csv(result.rows, out / "compare.csv")
     write_md(args, argv, header, body, result, seconds, out / "compare.md")
     plot_curves(result, out / "compare_f_vs_margin.png", args.margin)
+    if args.real_suite:
+        suite_header, suite_body = suite_table(result, args.margin)
+        print()
+        print_table(suite_header, suite_body)
+        write_suite(result, args.margin, argv, seconds, out / "suite.md")
     for e in result.errors:
         print(f"error: {e}", file=sys.stderr)
     print(
@@ -190,3 +233,47 @@ def preview(args, out: Path) -> int:
     print(json.dumps(ds.summary(), indent=1, default=str))
     print(f"wrote {out / 'dataset_summary.json'} and {out / 'dataset_preview.png'}")
     return 0
+
+
+def parse_seeds(text) -> list[int] | None:
+    """``--seeds 0,1,2`` -> ``[0, 1, 2]`` (None when not given)."""
+    if text is None:
+        return None
+    try:
+        seeds = [int(t) for t in str(text).split(",") if t.strip()]
+    except ValueError:
+        raise ValueError(f"--seeds {text!r}: expected comma-separated integers") from None
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ValueError(f"--seeds {text!r}: expected distinct integers, at least one")
+    return seeds
+
+
+def suite_folders(root) -> list[Path]:
+    """Every labelled-recordings folder (one with a ``meta.json``) under ``root``, sorted."""
+    base = Path(root)
+    if not base.is_dir():
+        raise FileNotFoundError(f"--real-suite {root}: no such folder")
+    found = sorted(p.parent for p in base.rglob("meta.json"))
+    if not found:
+        raise ValueError(
+            f"--real-suite {root}: no labelled-recordings folder (a folder with meta.json) in it"
+        )
+    names = [p.name for p in found]
+    dup = sorted({n for n in names if names.count(n) > 1})
+    if dup:
+        raise ValueError(f"--real-suite {root}: several folders are named {dup}; names must differ")
+    return found
+
+
+def parse_suite_groups(items, folders) -> dict[str, str]:
+    """``--suite-group-by FOLDER=REGEX`` -> ``{FOLDER: REGEX}``, checked against the suite."""
+    out: dict[str, str] = {}
+    names = {p.name for p in folders}
+    for item in items or []:
+        name, eq, regex = item.partition("=")
+        if not eq or not name or not regex:
+            raise ValueError(f"--suite-group-by {item!r}: expected FOLDER=REGEX")
+        if folders and name not in names:
+            raise ValueError(f"--suite-group-by {item!r}: no folder {name!r} in the suite")
+        out[name] = regex
+    return out

@@ -18,13 +18,21 @@ import hashlib
 import json
 import time
 import warnings
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from benchmarks.compare.data import TestSet, library_name
 from benchmarks.compare.fitting import describe_failure, fit_timed, progress_bar
-from benchmarks.compare.scoring import Margins, Result, curve_of, error_rows, score_rows
+from benchmarks.compare.scoring import (
+    Margins,
+    Result,
+    curve_of,
+    error_rows,
+    score_rows,
+    seed_rows,
+)
 
 #: file in ``--out`` with one line per finished (segmenter, folder, fold)
 FOLDS_LOG = "real_folds.jsonl"
@@ -99,12 +107,18 @@ def segmenter_code_id(cls) -> str:
 def run_real(args, path: str, entries, result: Result, out: Path | None = None) -> None:
     """Leave-one-group-out cross-validation on a labelled-recordings folder.
 
+    Every F carries a 95 % percentile-bootstrap interval over the held-out
+    groups (``f_lo``, ``f_hi``). With ``args.seeds``, every segmenter that has
+    a ``seed`` setting runs once per seed: rows per seed, and a summary row
+    (``seed = "mean"``) with the mean over seeds, their range and the
+    bootstrap interval of the mean.
+
     With ``out``, every finished fold is appended to ``out/real_folds.jsonl``
     (predictions, labels, times), and a rerun with the same data, segmenter,
     settings and fold takes it from there instead of fitting again, so an
     interrupted comparison resumes (``--fresh`` ignores the file).
     """
-    from probseg.recordings import load_recordings, resample_recordings
+    from probseg.recordings import load_recordings
 
     folder = require_folder(path)
     recset = load_recordings(folder)
@@ -120,6 +134,7 @@ def run_real(args, path: str, entries, result: Result, out: Path | None = None) 
         None if recset.dt is None else dts,
     )
     margins = Margins.for_set(ts, args.margin, args.margin_samples)
+    result.margins[name] = margins
     train_set = f"{name} ({len(folds)} folds)"
     result.notes.append(
         f"{name}: {n} recordings, {len(folds)} leave-one-group-out folds, dt "
@@ -139,104 +154,203 @@ def run_real(args, path: str, entries, result: Result, out: Path | None = None) 
     progress = not args.no_progress
     log = None if out is None else out / FOLDS_LOG
     done = {} if log is None or getattr(args, "fresh", False) else _read_folds(log)
-    reused = 0
+    groups = [str(g) for g in recset.groups(args.group_by)]
+    ctx = _FoldContext(args, folder, recset, folds, ts, eff_dt, name, result, log, done)
     for entry in progress_bar(
         entries, desc=f"segmenters ({name})", unit="seg", disable=not progress
     ):
-        cls = entry.cls
-        stitched = bool(getattr(cls, "trains_on_stitched", False))
-        pred: list = [None] * n
-        labels: list | None = [None] * n if getattr(cls, "has_labels", False) else None
-        fit_times, n_prims, predict_s = [], [], 0.0
-        info: dict = {}
-        for k, (train_idx, test_idx) in enumerate(
-            progress_bar(folds, desc=f"{entry.name} folds", unit="fold", disable=not progress)
-        ):
-            key = _fold_key(
-                args,
-                folder,
-                entry,
-                k,
-                [recset.recordings[i].name for i in test_idx],
-                eff_dt,
-                stitched,
+        seeds = seeds_for(entry, getattr(args, "seeds", None))
+        runs = []
+        for seed in seeds:
+            run_entry = (
+                entry if seed is None else replace(entry, params={**entry.params, "seed": seed})
             )
-            if key in done:
-                rec = done[key]
-                for i in test_idx:
-                    pred[i] = np.asarray(rec["pred"][str(i)], dtype=np.int64)
-                    if labels is not None:
-                        labels[i] = rec["labels"][str(i)]
-                fit_times.append(rec["fit_s"])
-                if rec.get("n_primitives") is not None:
-                    n_prims.append(rec["n_primitives"])
-                predict_s += rec["predict_s"]
-                reused += 1
-                continue
-            fold_predict_s = predict_s
-            train = resample_recordings(recset, train_idx)
-
-            def fit(model, train=train, k=k, stitched=stitched):
-                # every segmenter sees the fold's training recordings only;
-                # NeuralSegmenter.fit_recordings stitches its training tasks
-                # from a library of their segments (probseg.transfer)
-                with warnings.catch_warnings(record=True) as caught:
-                    warnings.simplefilter("always")
-                    model.fit_recordings(
-                        train, dt=eff_dt, n_stitched=args.stitched_n if stitched else None
-                    )
-                for w in caught:  # short segments and rare labels, once each
-                    note = f"{name} fold {k}: {w.message}"
-                    if note not in result.notes:
-                        result.notes.append(note)
-
-            model, finfo = fit_timed(entry, fit)
-            if "error" in finfo:
-                info["error"] = f"fold {k}: {finfo['error']}"
-                break
-            fit_times.append(finfo["fit_s"])
-            if finfo.get("n_primitives") is not None:
-                n_prims.append(finfo["n_primitives"])
-            try:
-                for i in test_idx:
-                    t0 = time.perf_counter()
-                    dt_i = ts.dt_of(i) if eff_dt is None else eff_dt
-                    pred[i] = model.predict([ts.X[i]], dt=dt_i)[0]
-                    predict_s += time.perf_counter() - t0
-                    if labels is not None:
-                        lab = model.predict_labels([ts.X[i]], dt=dt_i)[0]
-                        # a learned library names its primitives anew in every
-                        # fold; a supervised segmenter uses the recordings' labels
-                        shared = getattr(model, "supervised", False)
-                        labels[i] = list(lab) if shared else [f"fold{k}:{s}" for s in lab]
-            except Exception as exc:
-                info["error"] = f"fold {k}: predict: {describe_failure(exc)}"
-                break
-            if log is not None:
-                rec = {
-                    "key": key,
-                    "pred": {str(i): np.asarray(pred[i]).tolist() for i in test_idx},
-                    "labels": {str(i): labels[i] for i in test_idx} if labels else None,
-                    "fit_s": finfo["fit_s"],
-                    "n_primitives": finfo.get("n_primitives"),
-                    "predict_s": predict_s - fold_predict_s,
-                }
-                with open(log, "a") as fh:
-                    fh.write(json.dumps(rec, default=float) + "\n")
-        if "error" in info:
-            info["fit_s"] = float(np.mean(fit_times)) if fit_times else ""
+            runs.append(_run_folds(ctx, run_entry, progress))
+        failed = [r for r in runs if "error" in r["info"]]
+        if failed:
+            info = failed[0]["info"]
+            info["fit_s"] = float(np.mean(info["fit_times"])) if info["fit_times"] else ""
             result.errors.append(f"{entry.name} on {name}: {info['error']}")
             result.rows += error_rows(entry, train_set, ts, margins, info)
             continue
-        info["fit_s"] = float(np.mean(fit_times))
-        info["predict_s_per_traj"] = predict_s / n
-        info["n_primitives"] = float(np.mean(n_prims)) if n_prims else None
-        result.rows += score_rows(entry, train_set, ts, pred, labels, margins, info)
-        result.add_curve(
-            train_set, name, entry.name, curve_of(ts, pred, margins), margins.in_seconds
+        for run, seed in zip(runs, seeds, strict=True):
+            if len(seeds) > 1:  # one row set per seed beside the summary over seeds
+                result.rows += score_rows(
+                    entry,
+                    train_set,
+                    ts,
+                    run["pred"],
+                    run["labels"],
+                    margins,
+                    _run_info(run, n),
+                    groups,
+                    seed,
+                )
+        info = _run_info(runs[0], n) if len(runs) == 1 else _mean_info(runs, n)
+        result.rows += seed_rows(
+            entry,
+            train_set,
+            ts,
+            [r["pred"] for r in runs],
+            [r["labels"] for r in runs],
+            margins,
+            info,
+            groups,
+            seeds,
         )
-    if reused:
+        preds = [r["pred"] for r in runs]
+        result.add_curve(
+            train_set,
+            name,
+            entry.name,
+            curve_of(ts, preds if len(preds) > 1 else preds[0], margins, groups),
+            margins.in_seconds,
+        )
+    if ctx.reused:
         result.notes.append(
-            f"{name}: {reused} fold(s) taken from {log} (an earlier run with the same data, "
+            f"{name}: {ctx.reused} fold(s) taken from {log} (an earlier run with the same data, "
             "settings and code; --fresh fits them again)"
         )
+
+
+def seeds_for(entry, seeds) -> list:
+    """The seeds a segmenter runs with: ``seeds`` when it has a ``seed`` setting, else one run.
+
+    A ``seed`` given with ``--param`` wins over ``--seeds`` (one run).
+    """
+    import inspect
+
+    if not seeds or "seed" in entry.params:
+        return [None]
+    if "seed" not in inspect.signature(entry.cls.__init__).parameters:
+        return [None]
+    return [int(s) for s in seeds]
+
+
+def _run_info(run, n) -> dict:
+    return {
+        "fit_s": float(np.mean(run["info"]["fit_times"])),
+        "predict_s_per_traj": run["info"]["predict_s"] / n,
+        "n_primitives": (
+            float(np.mean(run["info"]["n_prims"])) if run["info"]["n_prims"] else None
+        ),
+    }
+
+
+def _mean_info(runs, n) -> dict:
+    infos = [_run_info(r, n) for r in runs]
+    prims = [i["n_primitives"] for i in infos if i["n_primitives"] is not None]
+    return {
+        "fit_s": float(np.mean([i["fit_s"] for i in infos])),
+        "predict_s_per_traj": float(np.mean([i["predict_s_per_traj"] for i in infos])),
+        "n_primitives": float(np.mean(prims)) if prims else None,
+    }
+
+
+@dataclass
+class _FoldContext:
+    """What every fold of one folder shares."""
+
+    args: object
+    folder: Path
+    recset: object
+    folds: list
+    ts: TestSet
+    eff_dt: float | None
+    name: str
+    result: Result
+    log: Path | None
+    done: dict
+    reused: int = 0
+
+
+def _run_folds(ctx: _FoldContext, entry, progress: bool) -> dict:
+    """Fit and predict every fold for one segmenter setting (one seed).
+
+    Returns ``{"pred", "labels", "info"}``; ``info`` holds the fit times,
+    primitive counts, predict time and, on failure, ``error``.
+    """
+    from probseg.recordings import resample_recordings
+
+    args, recset, ts, eff_dt, name = ctx.args, ctx.recset, ctx.ts, ctx.eff_dt, ctx.name
+    n = len(recset)
+    cls = entry.cls
+    stitched = bool(getattr(cls, "trains_on_stitched", False))
+    pred: list = [None] * n
+    labels: list | None = [None] * n if getattr(cls, "has_labels", False) else None
+    info: dict = {"fit_times": [], "n_prims": [], "predict_s": 0.0}
+    for k, (train_idx, test_idx) in enumerate(
+        progress_bar(ctx.folds, desc=f"{entry.name} folds", unit="fold", disable=not progress)
+    ):
+        key = _fold_key(
+            args,
+            ctx.folder,
+            entry,
+            k,
+            [recset.recordings[i].name for i in test_idx],
+            eff_dt,
+            stitched,
+        )
+        if key in ctx.done:
+            rec = ctx.done[key]
+            for i in test_idx:
+                pred[i] = np.asarray(rec["pred"][str(i)], dtype=np.int64)
+                if labels is not None:
+                    labels[i] = rec["labels"][str(i)]
+            info["fit_times"].append(rec["fit_s"])
+            if rec.get("n_primitives") is not None:
+                info["n_prims"].append(rec["n_primitives"])
+            info["predict_s"] += rec["predict_s"]
+            ctx.reused += 1
+            continue
+        fold_predict_s = info["predict_s"]
+        train = resample_recordings(recset, train_idx)
+
+        def fit(model, train=train, k=k, stitched=stitched):
+            # every segmenter sees the fold's training recordings only;
+            # NeuralSegmenter.fit_recordings stitches its training tasks
+            # from a library of their segments (probseg.simreal)
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                model.fit_recordings(
+                    train, dt=eff_dt, n_stitched=args.stitched_n if stitched else None
+                )
+            for w in caught:  # short segments and rare labels, once each
+                note = f"{name} fold {k}: {w.message}"
+                if note not in ctx.result.notes:
+                    ctx.result.notes.append(note)
+
+        model, finfo = fit_timed(entry, fit)
+        if "error" in finfo:
+            info["error"] = f"fold {k}: {finfo['error']}"
+            break
+        info["fit_times"].append(finfo["fit_s"])
+        if finfo.get("n_primitives") is not None:
+            info["n_prims"].append(finfo["n_primitives"])
+        try:
+            for i in test_idx:
+                t0 = time.perf_counter()
+                dt_i = ts.dt_of(i) if eff_dt is None else eff_dt
+                pred[i] = model.predict([ts.X[i]], dt=dt_i)[0]
+                info["predict_s"] += time.perf_counter() - t0
+                if labels is not None:
+                    lab = model.predict_labels([ts.X[i]], dt=dt_i)[0]
+                    # a learned library names its primitives anew in every
+                    # fold; a supervised segmenter uses the recordings' labels
+                    shared = getattr(model, "supervised", False)
+                    labels[i] = list(lab) if shared else [f"fold{k}:{s}" for s in lab]
+        except Exception as exc:
+            info["error"] = f"fold {k}: predict: {describe_failure(exc)}"
+            break
+        if ctx.log is not None:
+            rec = {
+                "key": key,
+                "pred": {str(i): np.asarray(pred[i]).tolist() for i in test_idx},
+                "labels": {str(i): labels[i] for i in test_idx} if labels else None,
+                "fit_s": finfo["fit_s"],
+                "n_primitives": finfo.get("n_primitives"),
+                "predict_s": info["predict_s"] - fold_predict_s,
+            }
+            with open(ctx.log, "a") as fh:
+                fh.write(json.dumps(rec, default=float) + "\n")
+    return {"pred": pred, "labels": labels, "info": info}

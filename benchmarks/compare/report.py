@@ -26,13 +26,39 @@ def _fmt(v, digits=3):
     return str(v)
 
 
+def _interval(lo, hi) -> str:
+    """``[lo, hi]`` of an interval, ``–`` when missing."""
+    if lo in (None, "") or hi in (None, ""):
+        return "–"
+    return f"[{_fmt(float(lo), 2)}, {_fmt(float(hi), 2)}]"
+
+
+def summary_rows(rows) -> list[dict]:
+    """The rows that summarise a run: for a segmenter run with several seeds its
+    ``seed = "mean"`` rows (the single seeds' rows stay in the CSV only)."""
+    with_mean = {
+        (r["train_set"], r["test_set"], r["segmenter"]) for r in rows if r.get("seed") == "mean"
+    }
+    return [
+        r
+        for r in rows
+        if r.get("seed") == "mean"
+        or (r["train_set"], r["test_set"], r["segmenter"]) not in with_mean
+    ]
+
+
 def headline_table(rows) -> tuple[list[str], list[list[str]]]:
-    """Rows of the headline table: one per segmenter, training set and test set."""
+    """Rows of the headline table: one per segmenter, training set and test set.
+
+    A segmenter run with several seeds shows its summary over seeds (the
+    mean, the range over seeds, the bootstrap interval of the mean); the
+    rows of the single seeds stay in the CSV.
+    """
     groups: dict = {}
-    for r in rows:
+    for r in summary_rows(rows):
         groups.setdefault((r["train_set"], r["test_set"], r["segmenter"]), []).append(r)
-    header = ["segmenter", "train", "test", "P", "R", "F", "F at other margins", "fit [s]"]
-    header += ["predict [ms/traj]", "n_prim", "ARI"]
+    header = ["segmenter", "train", "test", "P", "R", "F", "F 95% CI", "F over seeds"]
+    header += ["F at other margins", "fit [s]", "predict [ms/traj]", "n_prim", "ARI"]
     out = []
     for (train, test, seg), rs in groups.items():
         head = next(r for r in rs if r["headline"])
@@ -43,6 +69,13 @@ def headline_table(rows) -> tuple[list[str], list[list[str]]]:
             if not r["headline"]
         )
         pred = head["predict_s_per_traj"]
+        n_seeds = head.get("n_seeds") or 1
+        seeds = (
+            f"{_fmt(float(head['f_seed_min']), 2)}–{_fmt(float(head['f_seed_max']), 2)} "
+            f"({n_seeds} seeds)"
+            if n_seeds not in ("", 1) and head.get("f_seed_min") not in (None, "")
+            else "–"
+        )
         out.append(
             [
                 seg,
@@ -51,6 +84,8 @@ def headline_table(rows) -> tuple[list[str], list[list[str]]]:
                 _fmt(head["precision"]),
                 _fmt(head["recall"]),
                 _fmt(head["f"]),
+                _interval(head.get("f_lo"), head.get("f_hi")),
+                seeds,
                 by,
                 _fmt(head["fit_s"], 2),
                 _fmt(None if pred in (None, "") else 1000 * pred, 2),
@@ -139,8 +174,11 @@ def plot_curves(result: Result, path: Path, headline_s: float) -> None:
     rows = (n + cols - 1) // cols
     fig, axes = plt.subplots(rows, cols, figsize=(4.6 * cols, 3.6 * rows), squeeze=False)
     for ax, ((train, test, in_s), lines) in zip(axes.flat, panels, strict=False):
-        for name, (x, f) in lines.items():
-            ax.plot(x, f, marker=".", ms=3, label=name)
+        for name, curve in lines.items():
+            x, f = curve[0], curve[1]
+            (line,) = ax.plot(x, f, marker=".", ms=3, label=name)
+            if len(curve) == 4:  # the bootstrap interval as a band
+                ax.fill_between(x, curve[2], curve[3], color=line.get_color(), alpha=0.15, lw=0)
         if in_s:
             ax.axvline(headline_s, color="grey", lw=0.8, ls="--")
         ax.set_xlabel("margin [s]" if in_s else "margin [samples]")
@@ -199,3 +237,64 @@ def write_preview(ds, out: Path, library_summary: dict | None = None, seconds=No
     out.mkdir(parents=True, exist_ok=True)
     (out / "dataset_summary.json").write_text(json.dumps(summary, indent=1, default=str))
     plot_tasks(ds, out / "dataset_preview.png")
+
+
+#: the suite table's margin for data without dt: this fraction of the median segment
+SUITE_NO_DT_FRACTION = 0.04
+
+
+def suite_table(result: Result, margin_s: float) -> tuple[list[str], list[list[str]]]:
+    """Folders x segmenters: F [95 % CI] at ``margin_s`` (data without dt: at 4 % of the
+    median segment, with the 2 % figure beside it)."""
+    segs = list(dict.fromkeys(r["segmenter"] for r in result.rows))
+    sets = list(dict.fromkeys(r["test_set"] for r in result.rows))
+    header = ["folder", "margin", *segs]
+    summary = summary_rows(result.rows)
+    body = []
+    for ts in sets:
+        m = result.margins.get(ts)
+        if m is not None and not m.in_seconds:
+            want = m.fractions.get(SUITE_NO_DT_FRACTION)
+            also = m.fractions.get(0.02)
+            label = f"4 % = {want} samples"
+        else:
+            want, also, label = margin_s, None, f"{margin_s} s"
+        cells = []
+        for seg in segs:
+            rs = [r for r in summary if r["test_set"] == ts and r["segmenter"] == seg]
+            key = "margin_s" if m is None or m.in_seconds else "margin_samples"
+            hit = [r for r in rs if r[key] != "" and float(r[key]) == float(want)]
+            if not hit:
+                cells.append("–")
+                continue
+            r = hit[0]
+            cell = f"{_fmt(r['f'], 3)} {_interval(r.get('f_lo'), r.get('f_hi'))}"
+            if also is not None:
+                low = [x for x in rs if x[key] != "" and float(x[key]) == float(also)]
+                if low:
+                    cell += f" (2 %: {_fmt(low[0]['f'], 3)})"
+            if r.get("n_seeds") not in (None, "", 1):
+                cell += f", {r['n_seeds']} seeds"
+            cells.append(cell)
+        body.append([ts, label, *cells])
+    return header, body
+
+
+def write_suite(result: Result, margin_s: float, argv, seconds: float, path: Path) -> None:
+    """``suite.md``: the folders x segmenters table of ``--real-suite``."""
+    from probseg._io import atomic_write_text
+
+    header, body = suite_table(result, margin_s)
+    lines = [
+        "# Real-recordings suite",
+        "",
+        f"- command: `{' '.join(['python -m benchmarks.compare', *argv])}`",
+        "- leave-one-group-out per folder; F with its 95 % percentile-bootstrap interval "
+        "over the held-out groups; several seeds: the mean over seeds",
+        f"- total time: {seconds:.1f} s",
+        "",
+        "| " + " | ".join(header) + " |",
+        "|" + "---|" * len(header),
+    ]
+    lines += ["| " + " | ".join(r) + " |" for r in body]
+    atomic_write_text(path, "\n".join(lines) + "\n")

@@ -45,7 +45,18 @@ CSV_COLUMNS = [
     "n_primitives",
     "label_ari",
     "error",
+    "seed",
+    "n_seeds",
+    "f_lo",
+    "f_hi",
+    "f_seed_min",
+    "f_seed_max",
 ]
+
+#: resamples and coverage of the bootstrap interval of every F (over test
+#: trajectories, or over the held-out groups of a cross-validation)
+BOOTSTRAP_N = 2000
+BOOTSTRAP_LEVEL = 0.95
 
 
 @dataclass
@@ -56,6 +67,8 @@ class Margins:
     headline: float | int
     in_seconds: bool
     curve: list
+    #: data without dt: samples of each fraction of NO_DT_FRACTIONS
+    fractions: dict = field(default_factory=dict)
 
     @classmethod
     def for_set(cls, ts: TestSet, margin_s: float, margin_samples: int | None) -> Margins:
@@ -74,7 +87,9 @@ class Margins:
         head = int(margin_samples) if margin_samples is not None else fr[0]
         vals = sorted({head, *fr})
         top = max(max(vals) * 2, 5)
-        return cls(vals, head, False, list(range(0, top + 1)))
+        return cls(
+            vals, head, False, list(range(0, top + 1)), dict(zip(NO_DT_FRACTIONS, fr, strict=True))
+        )
 
     def kwargs(self, value, dt) -> dict:
         """Keyword arguments of :func:`probseg.metrics.f_score` for one margin."""
@@ -91,26 +106,67 @@ class Result:
     curves: dict = field(default_factory=dict)  # (train_set, test_set) -> {segmenter: (x, f)}
     errors: list = field(default_factory=list)
     notes: list = field(default_factory=list)
+    margins: dict = field(default_factory=dict)  # test set -> Margins
 
     def add_curve(self, train_set, test_set, name, xy, in_seconds):
         self.curves.setdefault((train_set, test_set, in_seconds), {})[name] = xy
 
 
-def score_rows(entry, train_set, ts: TestSet, pred, pred_labels, margins, info) -> list[dict]:
-    """Long-form rows (one per margin) of one segmenter on one test set."""
-    from probseg.metrics import f_score, label_scores
+def score_rows(
+    entry, train_set, ts: TestSet, pred, pred_labels, margins, info, groups=None, seed=None
+) -> list[dict]:
+    """Long-form rows (one per margin) of one segmenter on one test set.
 
-    ari = None
-    if pred_labels is not None:
+    ``f_lo``/``f_hi`` bound F by a percentile bootstrap over the test
+    trajectories, or over ``groups`` (one key per trajectory: recordings
+    held out together are drawn together); ``seed`` is the segmenter's seed
+    when the comparison runs several.
+    """
+    return seed_rows(entry, train_set, ts, [pred], [pred_labels], margins, info, groups, [seed])
+
+
+def seed_rows(
+    entry, train_set, ts: TestSet, preds, labels, margins, info, groups=None, seeds=(None,)
+) -> list[dict]:
+    """Rows (one per margin) of one segmenter run with one or several seeds.
+
+    With several seeds the row holds the mean over seeds of P, R, F (micro
+    over the test set), of TP, FP, FN and of the label ARI; ``f_seed_min``
+    and ``f_seed_max`` the range of F over seeds; and the bootstrap interval
+    of the mean F (every resample scores all seeds on the same drawn units).
+    """
+    from probseg.metrics import bootstrap_f_interval, f_score, label_scores
+
+    aris = []
+    for lab, pred in zip(labels, preds, strict=True):
+        if lab is None:
+            continue
         try:
-            ari = label_scores(
-                ts.boundaries, ts.labels, pred, pred_labels, [len(x) for x in ts.X]
-            ).ari
+            aris.append(
+                label_scores(ts.boundaries, ts.labels, pred, lab, [len(x) for x in ts.X]).ari
+            )
         except ValueError as exc:
             info.setdefault("error", f"labels: {exc}")
+    ari = float(sum(aris) / len(aris)) if aris else None
+    several = len(preds) > 1
     rows = []
     for m in margins.values:
-        s = f_score(ts.boundaries, pred, **margins.kwargs(m, ts.dt))
+        scores = [f_score(ts.boundaries, pred, **margins.kwargs(m, ts.dt)) for pred in preds]
+        per = [sc.per_trajectory for sc in scores]
+        lo, hi = bootstrap_f_interval(
+            [p.tp for p in per],
+            [p.fp for p in per],
+            [p.fn for p in per],
+            groups,
+            n_boot=BOOTSTRAP_N,
+            level=BOOTSTRAP_LEVEL,
+        )
+        fs = [sc.f for sc in scores]
+
+        def mean(attr, scores=scores):
+            vals = [getattr(sc, attr) for sc in scores]
+            return float(sum(vals) / len(vals)) if several else vals[0]
+
         rows.append(
             {
                 "segmenter": entry.name,
@@ -119,20 +175,26 @@ def score_rows(entry, train_set, ts: TestSet, pred, pred_labels, margins, info) 
                 "test_set": ts.name,
                 "n_test": len(ts.X),
                 "margin_s": m if margins.in_seconds else "",
-                "margin_samples": s.margin if s.margin is not None else "",
+                "margin_samples": scores[0].margin if scores[0].margin is not None else "",
                 "headline": m == margins.headline,
-                "precision": s.precision,
-                "recall": s.recall,
-                "f": s.f,
-                "tp": s.tp,
-                "fp": s.fp,
-                "fn": s.fn,
-                "macro_f": s.macro_f,
+                "precision": mean("precision"),
+                "recall": mean("recall"),
+                "f": mean("f"),
+                "tp": mean("tp"),
+                "fp": mean("fp"),
+                "fn": mean("fn"),
+                "macro_f": mean("macro_f"),
                 "fit_s": info.get("fit_s"),
                 "predict_s_per_traj": info.get("predict_s_per_traj"),
                 "n_primitives": info.get("n_primitives"),
                 "label_ari": ari,
                 "error": info.get("error", ""),
+                "seed": "mean" if several else ("" if seeds[0] is None else seeds[0]),
+                "n_seeds": len(preds),
+                "f_lo": lo,
+                "f_hi": hi,
+                "f_seed_min": min(fs) if several else "",
+                "f_seed_max": max(fs) if several else "",
             }
         )
     return rows
@@ -163,12 +225,29 @@ def error_rows(entry, train_set, ts: TestSet, margins, info) -> list[dict]:
     return rows
 
 
-def curve_of(ts: TestSet, pred, margins: Margins):
-    """F against the margins of the plot: ``(margins, f)``."""
-    from probseg.metrics import f_score_curve
+def curve_of(ts: TestSet, preds, margins: Margins, groups=None):
+    """F against the margins of the plot, with its bootstrap interval.
 
-    if margins.in_seconds:
-        c = f_score_curve(ts.boundaries, pred, margins_s=margins.curve, dt=ts.dt)
-    else:
-        c = f_score_curve(ts.boundaries, pred, margins=margins.curve)
-    return list(margins.curve), c.f.tolist()
+    ``preds``: the predictions of one run, or a list of runs (seeds) whose F
+    is averaged. Returns ``(margins, f, f_lo, f_hi)``.
+    """
+    from probseg.metrics import bootstrap_f_interval, f_score
+
+    runs = preds if preds and isinstance(preds[0], list) else [preds]
+    f, lo, hi = [], [], []
+    for m in margins.curve:
+        kw = {"margin_s": float(m), "dt": ts.dt} if margins.in_seconds else {"margin": int(m)}
+        scores = [f_score(ts.boundaries, p, **kw) for p in runs]
+        per = [sc.per_trajectory for sc in scores]
+        a, b = bootstrap_f_interval(
+            [p.tp for p in per],
+            [p.fp for p in per],
+            [p.fn for p in per],
+            groups,
+            n_boot=BOOTSTRAP_N // 4,
+            level=BOOTSTRAP_LEVEL,
+        )
+        f.append(float(sum(sc.f for sc in scores) / len(scores)))
+        lo.append(a)
+        hi.append(b)
+    return list(margins.curve), f, lo, hi
