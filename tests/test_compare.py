@@ -81,6 +81,10 @@ def spy_module(tmp_path_factory):
             class StitchedSpy(Spy):
                 trains_on_stitched = True
 
+                def _fit(self, X, boundaries, labels, dt):
+                    super()._fit(X, boundaries, labels, dt)
+                    self.synthetic_val_f_ = 0.875
+
             class SeededSpy(Spy):
                 def __init__(self, seed=0):
                     super().__init__(None, 3 + seed)
@@ -455,3 +459,24 @@ def test_compare_real_suite_runs_every_folder(tmp_path, toy_library, capsys):
     assert "no folder 'nope'" in capsys.readouterr().err
     both = base + ["--real-suite", str(root), "--real", str(root / "people")]
     assert compare.main(both) == 2
+
+
+def test_compare_real_suite_reports_the_sim_to_real_gap(
+    tmp_path, toy_library, spy_module, monkeypatch
+):
+    monkeypatch.syspath_prepend(str(spy_module))
+    root = tmp_path / "root"
+    make_recordings(toy_library, root / "wipe")
+    out = tmp_path / "res"
+    args = ["--real-suite", str(root), "--segmenters", "uniform,compare_spies:StitchedSpy"]
+    args += ["--stitched-n", "5", "--out", str(out), "--no-progress"]
+    assert compare.main(args) == 0
+    rows = read_rows(out / "compare.csv")
+    spy = [r for r in rows if r["segmenter"] == "compare_spies:StitchedSpy"]
+    assert {r["synthetic_val_f"] for r in spy} == {"0.875"}
+    assert {r["synthetic_val_f"] for r in rows if r["segmenter"] == "uniform"} == {""}
+    suite = (out / "suite.md").read_text()
+    assert "Stitched validation F" in suite
+    line = next(ln for ln in suite.splitlines() if ln.startswith("| wipe | compare_spies"))
+    f = next(float(r["f"]) for r in spy if r["headline"] == "True")
+    assert line == f"| wipe | compare_spies:StitchedSpy | 0.875 | {f:.3f} | {0.875 - f:.3f} |"

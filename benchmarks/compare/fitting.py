@@ -69,6 +69,9 @@ def fit_timed(entry, fit):
         fit(model)
         info["fit_s"] = time.perf_counter() - t0
         info["n_primitives"] = n_primitives_of(model)
+        syn = getattr(model, "synthetic_val_f_", None)
+        if syn is not None:  # F on the stitched validation tasks (sim-to-real gap)
+            info["synthetic_val_f"] = float(syn)
     except Exception as exc:
         info["error"] = f"fit: {describe_failure(exc)}"
     return model, info

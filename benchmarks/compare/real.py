@@ -228,7 +228,9 @@ def seeds_for(entry, seeds) -> list:
 
 
 def _run_info(run, n) -> dict:
+    syn = run["info"]["synthetic"]
     return {
+        "synthetic_val_f": float(np.mean(syn)) if syn else None,
         "fit_s": float(np.mean(run["info"]["fit_times"])),
         "predict_s_per_traj": run["info"]["predict_s"] / n,
         "n_primitives": (
@@ -240,7 +242,9 @@ def _run_info(run, n) -> dict:
 def _mean_info(runs, n) -> dict:
     infos = [_run_info(r, n) for r in runs]
     prims = [i["n_primitives"] for i in infos if i["n_primitives"] is not None]
+    syn = [i["synthetic_val_f"] for i in infos if i["synthetic_val_f"] is not None]
     return {
+        "synthetic_val_f": float(np.mean(syn)) if syn else None,
         "fit_s": float(np.mean([i["fit_s"] for i in infos])),
         "predict_s_per_traj": float(np.mean([i["predict_s_per_traj"] for i in infos])),
         "n_primitives": float(np.mean(prims)) if prims else None,
@@ -278,7 +282,7 @@ def _run_folds(ctx: _FoldContext, entry, progress: bool) -> dict:
     stitched = bool(getattr(cls, "trains_on_stitched", False))
     pred: list = [None] * n
     labels: list | None = [None] * n if getattr(cls, "has_labels", False) else None
-    info: dict = {"fit_times": [], "n_prims": [], "predict_s": 0.0}
+    info: dict = {"fit_times": [], "n_prims": [], "predict_s": 0.0, "synthetic": []}
     for k, (train_idx, test_idx) in enumerate(
         progress_bar(ctx.folds, desc=f"{entry.name} folds", unit="fold", disable=not progress)
     ):
@@ -301,6 +305,8 @@ def _run_folds(ctx: _FoldContext, entry, progress: bool) -> dict:
             if rec.get("n_primitives") is not None:
                 info["n_prims"].append(rec["n_primitives"])
             info["predict_s"] += rec["predict_s"]
+            if rec.get("synthetic_val_f") is not None:
+                info["synthetic"].append(rec["synthetic_val_f"])
             ctx.reused += 1
             continue
         fold_predict_s = info["predict_s"]
@@ -327,6 +333,8 @@ def _run_folds(ctx: _FoldContext, entry, progress: bool) -> dict:
         info["fit_times"].append(finfo["fit_s"])
         if finfo.get("n_primitives") is not None:
             info["n_prims"].append(finfo["n_primitives"])
+        if finfo.get("synthetic_val_f") is not None:
+            info["synthetic"].append(finfo["synthetic_val_f"])
         try:
             for i in test_idx:
                 t0 = time.perf_counter()
@@ -349,6 +357,7 @@ def _run_folds(ctx: _FoldContext, entry, progress: bool) -> dict:
                 "labels": {str(i): labels[i] for i in test_idx} if labels else None,
                 "fit_s": finfo["fit_s"],
                 "n_primitives": finfo.get("n_primitives"),
+                "synthetic_val_f": finfo.get("synthetic_val_f"),
                 "predict_s": info["predict_s"] - fold_predict_s,
             }
             with open(ctx.log, "a") as fh:

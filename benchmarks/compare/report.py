@@ -280,6 +280,22 @@ def suite_table(result: Result, margin_s: float) -> tuple[list[str], list[list[s
     return header, body
 
 
+def gap_table(result: Result) -> tuple[list[str], list[list[str]]]:
+    """The sim-to-real gap: F on the stitched validation tasks (at the segmenter's own
+    margin, its ``synthetic_val_f_``) beside F on the held-out recordings (headline
+    margin), for every segmenter that reports one."""
+    header = ["folder", "segmenter", "stitched validation F", "real F", "gap"]
+    body = []
+    for r in summary_rows(result.rows):
+        syn = r.get("synthetic_val_f")
+        if not r["headline"] or syn in (None, ""):
+            continue
+        f = r["f"]
+        gap = float(syn) - float(f) if not math.isnan(float(f)) else math.nan
+        body.append([r["test_set"], r["segmenter"], _fmt(float(syn)), _fmt(f), _fmt(gap)])
+    return header, body
+
+
 def write_suite(result: Result, margin_s: float, argv, seconds: float, path: Path) -> None:
     """``suite.md``: the folders x segmenters table of ``--real-suite``."""
     from probseg._io import atomic_write_text
@@ -297,4 +313,14 @@ def write_suite(result: Result, margin_s: float, argv, seconds: float, path: Pat
         "|" + "---|" * len(header),
     ]
     lines += ["| " + " | ".join(r) + " |" for r in body]
+    g_header, g_body = gap_table(result)
+    if g_body:
+        lines += [
+            "",
+            "## Stitched validation F (the segmenter's own margin) beside real F (headline)",
+            "",
+            "| " + " | ".join(g_header) + " |",
+            "|" + "---|" * len(g_header),
+        ]
+        lines += ["| " + " | ".join(r) + " |" for r in g_body]
     atomic_write_text(path, "\n".join(lines) + "\n")

@@ -51,6 +51,7 @@ CSV_COLUMNS = [
     "f_hi",
     "f_seed_min",
     "f_seed_max",
+    "synthetic_val_f",
 ]
 
 #: resamples and coverage of the bootstrap interval of every F (over test
@@ -195,6 +196,7 @@ def seed_rows(
                 "f_hi": hi,
                 "f_seed_min": min(fs) if several else "",
                 "f_seed_max": max(fs) if several else "",
+                "synthetic_val_f": info.get("synthetic_val_f"),
             }
         )
     return rows
