@@ -46,7 +46,9 @@ class PrimitiveLibrary:
         Sampling period of the demonstrations in seconds (None: unknown).
     robot, frame : str, optional
         Kinematics spec and frame that map ``joint`` data to Cartesian space
-        (see :func:`probseg.kinematics.load_kinematics`).
+        (see :func:`probseg.kinematics.load_kinematics`). A joint library
+        without a robot (a person's joint angles) is stitched in its joint
+        space alone; see :meth:`kinematics`.
     relative : bool
         Demonstrations are movements relative to their start (all start at
         the origin). The stitcher then translates each primitive to the
@@ -214,21 +216,46 @@ class PrimitiveLibrary:
         """Demonstration lengths of a primitive in steps, shape (n_demos,)."""
         return np.array([len(x) for x in self.demos[name]], dtype=np.int64)
 
-    def kinematics(self):
-        """The kinematics that maps this library's space to Cartesian space.
+    @property
+    def has_cartesian(self) -> bool:
+        """True when the library maps to real Cartesian space: Cartesian data, or joint
+        data with a ``robot`` (a joint library without one has only its joint space)."""
+        return self.space == "cartesian" or bool(self.robot)
 
-        Identity for Cartesian libraries; for joint libraries the robot named
-        in ``robot`` (``ValueError`` when none is recorded).
+    def kinematics(self, require_robot: bool = False):
+        """The kinematics that maps this library's space to the space its tasks are read in.
+
+        * Cartesian library: the identity.
+        * Joint library with a ``robot``: that robot's forward kinematics
+          (the Cartesian view of a stitched data set).
+        * Joint library without a robot (joint angles of a person, signals
+          that are no robot's joints): the identity on its ``D`` columns.
+          There is no Cartesian space to map to, and no forward kinematics
+          is made up: the tasks are read in the library's own space, and
+          the ``"cartesian"`` view that :func:`probseg.stitch.stitch` writes
+          beside the ``"joint"`` one holds the same numbers (its
+          ``meta["robot"]`` is ``"identity"`` or ``"identity:D"``).
+          :attr:`has_cartesian` tells the two kinds of joint library
+          apart.
+
+        Parameters
+        ----------
+        require_robot : bool
+            The caller needs real Cartesian positions (an end effector's
+            x y z): a joint library without a robot is then a ``ValueError``
+            instead of the identity.
         """
         from .kinematics import IdentityKinematics, load_kinematics
 
         if self.space == "cartesian":
             return IdentityKinematics(self.n_dofs)
         if not self.robot:
-            raise ValueError(
-                "this joint-space library records no robot; give one (robot=...) to map it "
-                "to Cartesian space"
-            )
+            if require_robot:
+                raise ValueError(
+                    "this joint-space library records no robot; give one (robot=...) to map it "
+                    "to Cartesian space"
+                )
+            return IdentityKinematics(self.n_dofs)
         spec = self.robot if not self.frame or "#" in self.robot else f"{self.robot}#{self.frame}"
         return load_kinematics(spec)
 

@@ -121,3 +121,45 @@ def test_bad_input(kwargs, match):
 def test_unknown_library_name():
     with pytest.raises(KeyError, match="unknown library"):
         load_library("no-such-library")
+
+
+def _joint_demos(d=4):
+    """The toy primitives as ``d`` joint angles in degrees (a person's, no robot)."""
+    mix = 50.0 * np.random.default_rng(1).standard_normal((3, d))
+    return {k: [10.0 + y @ mix for y in v] for k, v in toy_demos(n_demos=6).items()}
+
+
+def test_a_joint_library_without_robot_stitches_in_its_joint_space():
+    from probseg.kinematics import IdentityKinematics
+    from probseg.stitch import stitch
+
+    names = ["lhip", "rhip", "lknee", "rknee"]
+    lib = PrimitiveLibrary(_joint_demos(), "joint", names, dt=0.01, n_basis=12)
+    assert lib.robot is None and not lib.has_cartesian
+    # no forward kinematics is made up: the library's own space, by the identity
+    kin = lib.kinematics()
+    assert isinstance(kin, IdentityKinematics) and kin.n_joints == 4
+    with pytest.raises(ValueError, match="records no robot"):
+        lib.kinematics(require_robot=True)
+    ds = stitch(lib, 6, seed=0)
+    assert len(ds) == 6 and ds.dof_names["joint"] == names
+    # the "cartesian" view beside the joint one holds the same numbers, and the
+    # data set says it came from the identity, not from a robot
+    for j, c in zip(ds.trajectories("joint"), ds.trajectories("cartesian"), strict=True):
+        assert j.shape[1] == 4
+        np.testing.assert_array_equal(j, c)
+    assert ds.meta["robot"] == "identity:4"
+    assert all(len(lab) == len(b) + 1 for lab, b in zip(ds.labels, ds.boundaries, strict=True))
+    # the same seed gives the same tasks
+    np.testing.assert_array_equal(
+        stitch(lib, 6, seed=0).view_array("joint"), ds.view_array("joint")
+    )
+
+
+def test_which_libraries_have_a_cartesian_space(toy_library):
+    assert toy_library.has_cartesian
+    assert toy_library.kinematics(require_robot=True).n_joints == 3
+    named = PrimitiveLibrary(
+        _joint_demos(), "joint", list("abcd"), dt=0.01, n_basis=12, robot="some_robot"
+    )
+    assert named.has_cartesian  # its robot's forward kinematics map it to x y z

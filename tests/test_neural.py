@@ -254,3 +254,91 @@ def test_a_model_file_of_the_single_module_layout_predicts_as_before():
     assert [b.tolist() for b in seg.predict(X, dt=dt)] == expected
     # saved again, the file names the same class path
     assert f"{type(seg).__module__}:{type(seg).__qualname__}" == meta["class"]
+
+
+def test_features_of_any_number_of_position_columns():
+    from probseg.segmenters.neural import FEATURE_SETS, features, n_features
+
+    rng = np.random.default_rng(1)
+    q = np.cumsum(rng.standard_normal((300, 5)), axis=0)  # five joint angles
+    per = {"kinematic": (3, 1), "speed": (3, 4), "motion": (2, 4), "periodic": (3, 6)}
+    for kind in FEATURE_SETS:
+        a, b = per[kind]
+        f = features(q, 0.02, kind, positions=5)
+        assert f.shape == (300, a * 5 + b) == (300, n_features(kind, 0, positions=5))
+        assert f.dtype == np.float32 and np.isfinite(f).all()
+        assert n_features(kind) == a * 3 + b == FEATURE_SETS[kind]
+        # three of the five as positions, two as signals: value and rate each
+        assert features(q, 0.02, kind, positions=3).shape[1] == n_features(kind, 2) == a * 3 + b + 4
+    f = features(q, 0.02, "kinematic", positions=5)
+    v = np.gradient(q, 0.02, axis=0)
+    np.testing.assert_allclose(f[:, :5], q - q.mean(axis=0), rtol=1e-5, atol=1e-4)
+    np.testing.assert_allclose(f[:, 5:10], v, rtol=1e-5, atol=1e-3)
+    # one speed: the norm over every velocity column
+    np.testing.assert_allclose(f[:, 15], np.linalg.norm(v, axis=1), rtol=1e-5)
+    # the default is three positions: as before for x y z
+    np.testing.assert_array_equal(
+        features(q[:, :3], 0.02, "speed"), features(q, 0.02, "speed", positions=3)[:, :13]
+    )
+    with pytest.raises(ValueError, match=r"\(T, 6 \+ n_extra\): positions first"):
+        features(q, 0.02, positions=6)
+    with pytest.raises(ValueError, match=r"\(T, 3 \+ n_extra\): Cartesian positions first"):
+        features(q[:, :2], 0.02)
+    with pytest.raises(ValueError, match="positions must be a positive integer"):
+        n_features("speed", positions=0)
+
+
+def test_position_columns_setting_resolves_per_space():
+    from probseg.segmenters.neural import position_columns_of
+
+    assert position_columns_of("auto", 4, "cartesian") == 3  # x y z, then a force
+    assert position_columns_of("auto", 12, "joint") == 12
+    assert position_columns_of("auto", 1, "joint") == 1  # one joint angle is a movement too
+    assert position_columns_of(None, 7) == 7
+    assert position_columns_of(2, 5, "joint") == 2
+    with pytest.raises(ValueError, match=r"reads Cartesian positions \(3 columns.*have 1 col"):
+        position_columns_of("auto", 1, "cartesian")
+    with pytest.raises(
+        ValueError,
+        match="position_columns=6 reads the first 6 columns as positions; the data have 5",
+    ):
+        position_columns_of(6, 5, "joint")
+    for bad in ("all", 0, 2.5, True):
+        with pytest.raises(ValueError, match="position_columns must be 'auto', None or a positive"):
+            position_columns_of(bad, 5)
+    with pytest.raises(ValueError, match="position_columns must be 'auto', None or a positive"):
+        NeuralSegmenter(position_columns="joints").fit([np.zeros((20, 3))], [np.array([10])])
+
+
+def test_fit_on_joint_data_reads_every_column_when_told(tmp_path):
+    from probseg.library import PrimitiveLibrary
+
+    mix = 50.0 * np.random.default_rng(1).standard_normal((3, 4))
+    demos = {k: [10.0 + y @ mix for y in v] for k, v in toy_demos(n_demos=6).items()}
+    lib = PrimitiveLibrary(demos, "joint", ["q0", "q1", "q2", "q3"], dt=0.01, n_basis=12)
+    train = stitch(lib, 16, seed=1)
+    small = dict(width=8, depth=2, epochs=2, batch_size=8, threads=1)
+    # fit reads x y z and extra signals by default; every column when told
+    m = NeuralSegmenter(position_columns=None, **small).fit(train)
+    assert m.position_columns_ == 4 and m.net_.inp.in_channels == 3 * 4 + 1
+    assert NeuralSegmenter(**small).fit(train).position_columns_ == 3
+    X = train.trajectories("joint")[:2]
+    p = m.predict_proba(X, dt=0.01)
+    m.save(tmp_path / "joint.npz")
+    again = Segmenter.load(tmp_path / "joint.npz")
+    assert again.position_columns_ == 4 and again.position_columns is None
+    for a, b in zip(again.predict_proba(X, dt=0.01), p, strict=True):
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(ValueError, match="position_columns=5 reads the first 5 columns"):
+        NeuralSegmenter(position_columns=5, **small).fit(train)
+    with pytest.raises(ValueError, match="reads Cartesian positions"):
+        NeuralSegmenter(**small).fit(
+            [x[:, :2] for x in X], [b for b in train.boundaries[:2]], dt=0.01
+        )
+
+
+def test_a_model_saved_before_position_columns_reads_three():
+    legacy = Path(__file__).parent / "data" / "legacy"
+    seg = Segmenter.load(legacy / "neural.npz")
+    assert "position_columns_" not in vars(seg) and seg._positions() == 3
+    assert seg.position_columns == "auto"

@@ -86,16 +86,23 @@ def test_neural_calibrate_sets_the_decision_on_given_data(recset):
 def test_neural_fit_recordings_bad_input(recset):
     from probseg.segmenters.neural import NeuralSegmenter
 
-    joints = RecordingSet(
-        [
-            Recording(r.name, np.hstack([r.data, r.data[:, :2], r.data[:, :2]]), r.segments)
-            for r in recset.recordings
-        ],
+    # Cartesian recordings need x y z; joint ones at least the positions asked for
+    flat = RecordingSet(
+        [Recording(r.name, r.data[:, :1], r.segments) for r in recset.recordings],
         DT,
-        "joint",
+        "cartesian",
+        ["x"],
     )
-    with pytest.raises(ValueError, match="Cartesian positions \\(3 columns, then optional"):
-        NeuralSegmenter(**TINY).fit_recordings(joints)
+    with pytest.raises(
+        ValueError, match=r"Cartesian positions \(3 columns, then optional.*have 1 column.*\['x'\]"
+    ):
+        NeuralSegmenter(**TINY).fit_recordings(flat)
+    joints = _joint_recordings(d=5)
+    with pytest.raises(
+        ValueError,
+        match=r"position_columns=6 reads the first 6 columns as positions; the data have 5",
+    ):
+        NeuralSegmenter(position_columns=6, **TINY).fit_recordings(joints)
     with pytest.raises(ValueError, match="at least one training recording"):
         NeuralSegmenter(**TINY).fit_recordings(recset, [])
     with pytest.raises(ValueError, match="transfer option"):
@@ -121,6 +128,85 @@ def test_neural_fit_recordings_bad_input(recset):
     )
     with pytest.raises(ValueError, match="at least two groups"):
         one_group.folds()
+
+
+def _joint_recordings(n=4, seed=5, d=5):
+    """A person's joint angles (degrees, no robot): ``d`` mixtures of a wiping movement."""
+    rng = np.random.default_rng(seed)
+    mix = 60.0 * np.random.default_rng(0).standard_normal((3, d))
+    recs = []
+    for i in range(n):
+        r = make_recording(i, rng)
+        q = 20.0 + r.data @ mix + 0.05 * rng.standard_normal((r.n_steps, d))
+        recs.append(Recording(r.name, q, r.segments, group=r.group))
+    return RecordingSet(recs, DT, "joint", [f"q{k}" for k in range(d)])
+
+
+def test_neural_fit_recordings_on_joint_angles_end_to_end(tmp_path):
+    from probseg.segmenters.base import Segmenter
+    from probseg.segmenters.neural import NeuralSegmenter, n_features
+
+    rs = _joint_recordings(d=5)
+    assert rs.space == "joint" and rs.robot is None
+    m = NeuralSegmenter(**TINY).fit_recordings(rs, [0, 1, 2])  # the default transfer
+    # every column a position: 3 * 5 + 6 periodic channels, no extra signals
+    assert m.position_columns_ == 5 and m.n_dofs_ == 5
+    assert m.net_.inp.in_channels == n_features("periodic", 0, positions=5) == 21
+    assert {h["stage"] for h in m.history_} == {"training tcn", "fine-tuning"}
+    x = rs.recordings[3].data
+    pred = m.predict([x], dt=DT)[0]
+    labels = m.predict_labels([x], dt=DT)[0]
+    assert pred.dtype == np.int64 and len(labels) == len(pred) + 1
+    assert set(labels) <= {"reach", "wipe", "retract"}
+    p = m.predict_proba([x], dt=DT)[0]
+    assert p.shape == (len(x),) and np.all((p >= 0) & (p <= 1))
+    m.save(tmp_path / "joint.npz")
+    again = Segmenter.load(tmp_path / "joint.npz")
+    np.testing.assert_array_equal(again.predict_proba([x], dt=DT)[0], p)
+    assert again.predict_labels([x], dt=DT)[0] == labels
+    with pytest.raises(ValueError, match="5"):
+        m.predict([x[:, :4]], dt=DT)
+    # two of the five joints read as extra signals, when asked
+    two = NeuralSegmenter(position_columns=3, transfer="stats", **TINY).fit_recordings(
+        rs, [0, 1, 2]
+    )
+    assert two.position_columns_ == 3 and two.net_.inp.in_channels == 15 + 2 * 2
+    # one joint angle is a movement too
+    one = _joint_recordings(d=1)
+    m1 = NeuralSegmenter(transfer="stats,rest,augment", **TINY).fit_recordings(one, [0, 1, 2])
+    assert m1.position_columns_ == 1 and m1.net_.inp.in_channels == 9
+    assert m1.predict([one.recordings[3].data], dt=DT)[0].dtype == np.int64
+
+
+def test_fine_tuning_on_joint_recordings_never_turns_them(monkeypatch):
+    import probseg.segmenters.neural.recordings as nr
+    from probseg.segmenters.neural import NeuralSegmenter
+
+    seen = []
+    real = nr.augment
+
+    def spy(x, b, cfg, rng, p=None, space="cartesian"):
+        seen.append((space, cfg.rotation_deg, cfg.tilt_deg, np.size(cfg.offset), p))
+        return real(x, b, cfg, rng, p, space)
+
+    monkeypatch.setattr(nr, "augment", spy)
+    NeuralSegmenter(transfer="stats,finetune", **TINY).fit_recordings(
+        _joint_recordings(), [0, 1, 2]
+    )
+    assert seen and all(s == ("joint", 0.0, 0.0, 5, 5) for s in seen)
+
+
+def test_cartesian_recordings_read_three_positions_by_default(recset_force):
+    from probseg.segmenters.neural import NeuralSegmenter
+
+    auto = NeuralSegmenter(transfer="stats,augment", **TINY).fit_recordings(recset_force, [0, 1, 2])
+    told = NeuralSegmenter(transfer="stats,augment", position_columns=3, **TINY)
+    told.fit_recordings(recset_force, [0, 1, 2])
+    assert auto.position_columns_ == 3
+    x = recset_force.recordings[3].data
+    np.testing.assert_array_equal(
+        auto.predict_proba([x], dt=DT)[0], told.predict_proba([x], dt=DT)[0]
+    )
 
 
 def test_default_fit_recordings_fits_on_the_recordings(recset):

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from recording_fixtures import DT, make_recording, min_jerk_xyz
 
-from probseg.recordings import RecordingSet
+from probseg.recordings import Recording, RecordingSet
 from probseg.simreal import (
     AugmentConfig,
     augment,
@@ -410,3 +410,110 @@ def test_base_fit_recordings_tells_stitching_which_columns_are_positions(recset_
     assert Fits().fit_recordings(recset_force, [0, 1, 2], n_stitched=3).width_ == 4
     assert FitsPositions().fit_recordings(recset_force, [0, 1, 2], n_stitched=3).width_ == 4
     assert seen == [None, 3]
+
+
+# ------------------------------------------------------------ joint recordings
+def _joint_recordings(n=4, seed=5, d=5, still=1):
+    """A person's joint angles (degrees, no robot): ``d`` mixtures of a wiping
+    movement's x y z; column ``still`` does not move (sensor noise only)."""
+    rng = np.random.default_rng(seed)
+    mix = 60.0 * np.random.default_rng(0).standard_normal((3, d))
+    mix[:, still] = 0.0
+    recs = []
+    for i in range(n):
+        r = make_recording(i, rng)
+        q = 20.0 + r.data @ mix + 0.05 * rng.standard_normal((r.n_steps, d))
+        recs.append(Recording(r.name, q, r.segments, group=r.group))
+    return RecordingSet(recs, DT, "joint", [f"q{k}" for k in range(d)])
+
+
+def test_augment_never_rotates_or_tilts_joint_data():
+    rng = np.random.default_rng(4)
+    x = np.cumsum(rng.standard_normal((90, 5)), axis=0)
+    spin = AugmentConfig(
+        warp=0, speed=(1, 1), amplitude=(1, 1), rotation_deg=30, tilt_deg=40, offset=0
+    )
+    # the same draws: Cartesian positions are turned, joint angles are not
+    turned, _ = augment(x, np.array([40]), spin, np.random.default_rng(7))
+    assert not np.allclose(turned, x, atol=1e-3)
+    for p in (None, 3):
+        y, nb = augment(x, np.array([40]), spin, np.random.default_rng(7), p, space="joint")
+        np.testing.assert_allclose(y, x, atol=1e-12)
+        np.testing.assert_array_equal(nb, [40])
+    x3 = x[:, :3]  # three joint angles are no x y z either: no tilt
+    y, _ = augment(x3, np.array([40]), spin, np.random.default_rng(7), space="joint")
+    np.testing.assert_allclose(y, x3, atol=1e-12)
+    with pytest.raises(ValueError, match="space must be one of"):
+        augment(x, np.array([40]), spin, rng, space="polar")
+
+
+def test_augment_config_for_a_space():
+    # Cartesian: exactly the defaults, in metres
+    assert AugmentConfig.for_space("cartesian", 0.01, np.ones(3)) == AugmentConfig(noise=0.01)
+    spread = np.array([30.0, 2.0, 0.5])
+    cfg = AugmentConfig.for_space("joint", np.array([0.1, 0.0, 0.2]), spread).validate()
+    assert cfg.rotation_deg == 0 and cfg.tilt_deg == 0
+    from probseg.simreal import RELATIVE_OFFSET
+
+    np.testing.assert_allclose(cfg.offset, RELATIVE_OFFSET * spread)
+    assert AugmentConfig.for_space("joint").offset == 0.0
+    # the offset per column: each shifted by its own scale, constant in time
+    x = np.zeros((200, 3))
+    quiet = AugmentConfig(warp=0, speed=(1, 1), amplitude=(1, 1), offset=cfg.offset)
+    shifts = np.array(
+        [augment(x, np.array([90]), quiet, np.random.default_rng(k), space="joint")[0][0]
+         for k in range(400)]
+    )  # fmt: skip
+    np.testing.assert_allclose(shifts.std(axis=0), cfg.offset, rtol=0.15)
+    with pytest.raises(ValueError, match="cfg.offset has 2 values; x has 3 columns"):
+        augment(
+            x, np.array([90]), AugmentConfig(offset=np.array([1.0, 1.0])), np.random.default_rng(0)
+        )
+    with pytest.raises(ValueError, match="offset must be >= 0"):
+        AugmentConfig(offset=np.array([0.1, -1.0])).validate()
+
+
+def test_statistics_of_joint_recordings_are_per_column():
+    rs = _joint_recordings()
+    st = recording_statistics(rs, [0, 1, 2])
+    assert st.space == "joint" and st.noise_columns.shape == (5,)
+    # white noise of 0.05 degrees in every joint
+    assert np.all((st.noise_columns > 0.035) & (st.noise_columns < 0.065))
+    ref = np.concatenate([r.data for r in rs.recordings[:3]]).std(axis=0)
+    np.testing.assert_allclose(st.spread, ref)
+    # Cartesian positions alone: one noise level, as before
+    assert recording_statistics(_cartesian_of(rs), [0, 1, 2]).noise_columns is None
+
+
+def _cartesian_of(rs):
+    return RecordingSet(list(rs.recordings), rs.dt, "cartesian", rs.dof_names)
+
+
+def test_stitch_like_stitches_joint_recordings_in_joint_space_without_turning_them():
+    rs = _joint_recordings()
+    opts = "stats,template,smooth,rest,augment"
+    res = stitch_like(rs, [0, 1, 2], n_tasks=8, seed=0, options=opts)
+    assert res.library.space == "joint" and res.library.robot is None
+    for x, b, lab in zip(res.X, res.boundaries, res.labels, strict=True):
+        assert x.shape[1] == 5 and lab == ["reach", "wipe", "retract"]
+        assert len(b) == 2 and 0 < b[0] < b[1] < len(x)
+        # the joints keep their place (degrees about 20, not metres) ...
+        assert abs(np.median(x[:, 1]) - 20.0) < 1.0
+        # ... and the still joint stays still: a rotation about "the vertical"
+        # would turn some of q0 (several degrees of movement) into it
+        assert x[:, 1].std() < 0.2 < x[:, 0].std()
+    # without stats (Algorithm 1's walk through stitch()) the tasks are joint angles too
+    walk = stitch_like(rs, [0, 1, 2], n_tasks=4, seed=0, options="none", n_basis=12)
+    assert all(x.shape[1] == 5 and abs(np.median(x[:, 1]) - 20.0) < 1.0 for x in walk.X)
+
+
+def test_cartesian_stitching_keeps_the_cartesian_augmentation(recset):
+    # the default augmentation of Cartesian recordings is AugmentConfig(noise=measured)
+    opts = "stats,rest,augment"
+    got = stitch_like(recset, [0, 1, 2], n_tasks=5, seed=2, options=opts, n_basis=12)
+    cfg = AugmentConfig(noise=got.stats.noise_level)
+    ref = stitch_like(
+        recset, [0, 1, 2], n_tasks=5, seed=2, options=opts, n_basis=12, augment_config=cfg
+    )
+    for a, c in zip(got.X, ref.X, strict=True):
+        np.testing.assert_array_equal(a, c)

@@ -36,7 +36,15 @@ the augmentations that cover what the library cannot:
     axis, a rotation about the last axis (vertical for x y z) and a tilt
     about a horizontal one (the same movement on a tilted surface), an
     offset of the workspace and white noise at the level measured in the
-    recordings.
+    recordings. Rotation and tilt are for Cartesian recordings only: joint
+    recordings (a person's joint angles) are never rotated, and their
+    offset is a fraction of every column's spread
+    (:meth:`AugmentConfig.for_space`).
+
+Any recordings go through: Cartesian positions (then, with
+``position_columns``, extra signals such as a force) or joint angles with or
+without a robot. The tasks are stitched in the recordings' own space, with
+no forward kinematics.
 
 Modules: :mod:`.statistics` measures what the options use
 (:func:`recording_statistics`); :mod:`.library` builds the fold's primitive
@@ -46,7 +54,7 @@ trajectory (also the recordings themselves, when a detector is fine-tuned on
 them).
 """
 
-from .augment import AugmentConfig, augment
+from .augment import RELATIVE_OFFSET, SPATIAL_SPACES, AugmentConfig, augment
 from .library import AUTO_BASIS_RANGE, AUTO_SAMPLES_PER_BASIS, auto_n_basis, fold_library
 from .statistics import (
     RecordingStatistics,
@@ -68,6 +76,8 @@ from .tasks import (
 __all__ = [
     "AUTO_BASIS_RANGE",
     "AUTO_SAMPLES_PER_BASIS",
+    "RELATIVE_OFFSET",
+    "SPATIAL_SPACES",
     "STITCH_OPTIONS",
     "AugmentConfig",
     "RecordingPlanner",

@@ -85,8 +85,15 @@ class RecordingStatistics:
     dt : float or None
     noise_columns : ndarray or None
         The same noise per column, when the recordings carry extra signals
-        beside the positions (their units differ); None otherwise, and then
-        ``noise`` applies to every column.
+        beside the positions, or are not Cartesian (joint angles: every
+        joint has its own noise); None for Cartesian positions alone, and
+        then ``noise`` applies to every column.
+    spread : ndarray or None
+        Standard deviation of every column over all samples of the
+        recordings (data units; the scale of a non-Cartesian offset, see
+        :meth:`probseg.simreal.AugmentConfig.for_space`).
+    space : str
+        Space of the recordings (``"cartesian"`` or ``"joint"``).
     """
 
     sequences: list[list[str]]
@@ -97,6 +104,8 @@ class RecordingStatistics:
     speed_p95: float
     dt: float | None = None
     noise_columns: np.ndarray | None = None
+    spread: np.ndarray | None = None
+    space: str = "cartesian"
 
     @property
     def noise_level(self):
@@ -121,13 +130,14 @@ def recording_statistics(
     position_columns : int, optional
         The first columns are positions and the rest extra signals (a
         force): rests and speeds are measured on the positions, and the
-        noise per column. Default: every column is a position.
+        noise per column. Default: every column is a position. The noise
+        is also measured per column when the recordings are not Cartesian.
     """
     recs = recordings.recordings
     idx = range(len(recs)) if indices is None else [int(i) for i in indices]
     if len(idx) == 0:
         raise ValueError("recording_statistics needs at least one recording; indices is empty")
-    seqs, durs, heads, tails, resid, p95 = [], {}, [], [], [], []
+    seqs, durs, heads, tails, resid, p95, every = [], {}, [], [], [], [], []
     for i in idx:
         r = recs[i]
         seqs.append([lab for _s, _e, lab in r.segments])
@@ -138,6 +148,7 @@ def recording_statistics(
         tails.append(t)
         mask = rest_mask(r.data, columns=position_columns)
         x = np.asarray(r.data, dtype=np.float64)
+        every.append(x)
         if mask.sum() >= 20:
             # successive differences inside rests: 2 sigma^2 for white noise, and
             # a slow drift barely moves their median absolute deviation
@@ -146,6 +157,7 @@ def recording_statistics(
         p95.append(np.percentile(speed(x, columns=position_columns), 95))
     d = recs[idx[0]].data.shape[1]
     pc = d if position_columns is None else int(position_columns)
+    space = getattr(recordings, "space", "cartesian")
     noise, per_col = 0.0, np.zeros(d)
     if resid:
         dif = np.concatenate(resid)
@@ -160,7 +172,9 @@ def recording_statistics(
         noise,
         float(np.median(p95)),
         recordings.dt,
-        per_col if pc < d else None,
+        per_col if pc < d or space != "cartesian" else None,
+        np.concatenate(every).std(axis=0),
+        space,
     )
 
 

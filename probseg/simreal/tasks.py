@@ -217,12 +217,20 @@ def stitch_like(
     dt : float, optional
         Sampling period to assume (for recordings without one).
     augment_config : AugmentConfig, optional
-        Default: :class:`AugmentConfig` with the noise measured in the
-        recordings.
+        Default: :meth:`AugmentConfig.for_space` of the recordings' space
+        with the noise measured in them: for Cartesian recordings the
+        Cartesian defaults; for joint recordings no rotation or tilt and an
+        offset scaled by every column's spread. Whatever the config, joint
+        recordings are never rotated or tilted (:func:`augment`, ``space``).
     position_columns : int, optional
         The recordings' first columns are positions and the rest extra
         signals, such as a measured force, that the ProMPs carry as further
         DoFs. Default: every column is a position.
+
+    The tasks are in the recordings' own space, columns and units: the
+    library of their segments is stitched without forward kinematics (a
+    library of joint recordings has no robot, and its tasks stay joint
+    angles; see :meth:`probseg.library.PrimitiveLibrary.kinematics`).
     """
     opts = set(parse_options(options))
     idx = list(range(len(recordings))) if indices is None else [int(i) for i in indices]
@@ -247,26 +255,36 @@ def stitch_like(
             velocity_columns=position_columns,
         )
         renderer = Renderer(lib, StitchConfig(regime="rest").validate(lib))
-        kin = lib.kinematics()
         plan_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 11]))
         X, B, L = [], [], []
         for _ in range(int(n_tasks)):
             tasks, bounds, labels = renderer.render([planner.plan(plan_rng)], plan_rng)
-            X.append(np.asarray(kin.forward(tasks[0]), dtype=np.float64))
+            # the recordings' own space: no kinematics (a float64 copy)
+            X.append(np.array(tasks[0], dtype=np.float64))
             B.append(bounds[0])
             L.append(labels[0])
     else:
         ds = stitch(lib, int(n_tasks), seed=int(seed), config=StitchConfig(regime="rest"))
-        X = [np.asarray(x, dtype=np.float64) for x in ds.trajectories("cartesian")]
+        X = [np.asarray(x, dtype=np.float64) for x in ds.trajectories(lib.space)]
         B = [np.asarray(b, dtype=np.int64) for b in ds.boundaries]
         L = [list(lab) for lab in ds.labels]
     if "rest" in opts:
         X, B = add_rests(X, B, stats, rng)
     if "augment" in opts:
-        acfg = augment_config or AugmentConfig(noise=stats.noise_level)
-        out = [augment(x, b, acfg, rng, position_columns) for x, b in zip(X, B, strict=True)]
+        acfg = augment_config or AugmentConfig.for_space(
+            stats.space, stats.noise_level, stats.spread
+        )
+        out = [
+            augment(x, b, acfg, rng, position_columns, stats.space)
+            for x, b in zip(X, B, strict=True)
+        ]
         X = [o[0] for o in out]
         B = [o[1] for o in out]
+        if augment_config is None and not np.any(np.asarray(stats.noise_level) > 0):
+            notes.append(
+                "fewer than 20 rest samples in every training recording: no sensor noise "
+                "measured, and none added by the augmentation"
+            )
     elif stats.noise > 0:
         notes.append("no augmentation: stitched tasks carry no sensor noise")
     return StitchLikeResult(X, B, L, lib, stats, notes)

@@ -6,15 +6,19 @@ network on StitchMP tasks, sequences of probabilistic movement primitives
 the segmentation points of trajectories it has never seen; it does not give
 the architecture. probseg's detector, :class:`NeuralSegmenter`:
 
-* **Input** (:mod:`.inputs`): Cartesian trajectories of any length,
-  resampled to the model's rate ``model_dt``. Features computed inside:
-  position relative to the trajectory's mean, velocity, acceleration and
-  speed, standardised with statistics learned at fit time (saved with the
-  model). Columns after x y z are extra signals (a measured force, a gripper
-  opening): each adds its value and its rate of change (:func:`features`;
-  with ``signals="norm"`` each 3-vector adds its norm and the norm's rate),
-  and a model fitted with ``E`` of them predicts on trajectories with the
-  same ``3 + E`` columns.
+* **Input** (:mod:`.inputs`): trajectories of any length, resampled to the
+  model's rate ``model_dt``, whose first ``P`` columns are positions:
+  Cartesian x y z (``P = 3``), or joint angles, any number of them, read as
+  they are with no forward kinematics (``position_columns``, resolved by
+  :func:`position_columns_of`: ``"auto"`` takes every column of joint
+  recordings). Features computed inside: position relative to the
+  trajectory's mean, velocity, acceleration (``P`` channels each) and speed,
+  standardised with statistics learned at fit time (saved with the model).
+  Columns after the positions are extra signals (a measured force, a
+  gripper opening): each adds its value and its rate of change
+  (:func:`features`; with ``signals="norm"`` each 3-vector adds its norm and
+  the norm's rate), and a model fitted with ``E`` of them predicts on
+  trajectories with the same ``P + E`` columns.
 * **Network** (:mod:`.networks`, ``arch``): ``"tcn"``, a stack of non-causal
   dilated residual 1-D convolutions (dilations 1, 2, 4, ...; receptive
   field given by :meth:`NeuralSegmenter.receptive_field`), each block after
@@ -125,6 +129,7 @@ from .inputs import (
     features,
     n_features,
     periodicity,
+    position_columns_of,
 )
 from .networks import ARCHS
 from .options import TRANSFER_OPTIONS, parse_transfer
@@ -151,4 +156,5 @@ __all__ = [
     "n_features",
     "parse_transfer",
     "periodicity",
+    "position_columns_of",
 ]

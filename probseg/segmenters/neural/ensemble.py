@@ -98,7 +98,7 @@ def fit_member(job, in_process: bool = False):
     return js, arrays, c._val_split
 
 
-def fit_members(seg, how: str, data: tuple) -> None:
+def fit_members(seg, how: str, data: tuple, kwargs: dict | None = None) -> None:
     """Train every member of the ensemble ``seg`` and adopt member 0's learned state.
 
     ``how`` is ``"fit"`` (``data``: validated trajectories, boundaries,
@@ -107,6 +107,8 @@ def fit_members(seg, how: str, data: tuple) -> None:
     member stitches its own tasks and splits them by its own seed). Members
     train in ``n_jobs`` processes. The decision threshold and minimum
     distance are chosen for the mixture on member 0's validation split.
+    ``kwargs`` go to every member's ``how`` (with ``"fit"``: the data's
+    ``space``, see ``NeuralSegmenter._fit_with``).
     """
     jobs = []
     for m, spec in enumerate(seg._member_specs()):
@@ -116,9 +118,10 @@ def fit_members(seg, how: str, data: tuple) -> None:
         if int(seg.n_jobs) > 1 and params["threads"] is None:
             params["threads"] = 1  # one core per member process
         if how == "fit":  # fit() on the shared data, split as the ensemble's seed says
-            jobs.append((type(seg), params, "_fit_with", data, {"split_seed": seg.seed}))
+            kw = {"split_seed": seg.seed, **(kwargs or {})}
+            jobs.append((type(seg), params, "_fit_with", data, kw))
         else:
-            jobs.append((type(seg), params, how, data, {}))
+            jobs.append((type(seg), params, how, data, dict(kwargs or {})))
     if int(seg.n_jobs) == 1:
         members = [fit_member(job, in_process=True) for job in jobs]
     else:

@@ -1,18 +1,26 @@
 """Input features of the neural detector: kinematics, speed channels, periodicity, signals.
 
 Every trajectory enters the network as per-step channels computed from its
-Cartesian positions (the first :data:`POSITION_COLUMNS` columns) and any
-extra signals after them (a measured force, a gripper opening):
+``P`` position columns, the first ones, and any extra signals after them (a
+measured force, a gripper opening). The positions are Cartesian x y z
+(``P = POSITION_COLUMNS = 3``) or, for joint data, any number of joint
+angles read as they are (no forward kinematics); :func:`position_columns_of`
+resolves the detector's ``position_columns`` setting:
 
-* ``"kinematic"``: position relative to the mean, velocity, acceleration,
-  speed;
+* ``"kinematic"``: position relative to the mean, velocity, acceleration
+  (``P`` channels each), speed (one: the norm of the velocity over the
+  ``P`` columns);
 * ``"speed"``: those and three channels that expose the speed whatever its
   scale (relative to the trajectory's 95th percentile, its log, a running
   mean);
 * ``"motion"``: the ``"speed"`` channels without the position;
 * ``"periodic"``: the ``"speed"`` channels and :func:`periodicity`, a local
-  autocorrelation score of the velocity that tells a repeated stroke or
-  circle from a single reach.
+  autocorrelation score of the velocity (over all ``P`` velocity columns)
+  that tells a repeated stroke or circle from a single reach.
+
+:data:`FEATURE_SETS` counts the channels for ``P = 3``; :func:`n_features`
+for any ``P``: ``3P + 1`` (kinematic), ``3P + 4`` (speed), ``2P + 4``
+(motion), ``3P + 6`` (periodic), plus two per extra signal.
 
 Each extra signal adds its value and its rate of change, or, with
 ``signals="norm"``, each 3-vector its norm and the norm's rate of change.
@@ -31,14 +39,68 @@ __all__ = [
     "features",
     "n_features",
     "periodicity",
+    "position_columns_of",
 ]
 
 
 #: channels of every feature set for the three position columns alone
 FEATURE_SETS = {"kinematic": 10, "speed": 13, "motion": 10, "periodic": 15}
-#: the first columns of a trajectory are Cartesian positions; any further
-#: columns are extra signals (a force, a gripper opening), see :func:`features`
+#: the first columns of a Cartesian trajectory are its x y z positions; any
+#: further columns are extra signals (a force, a gripper opening), see
+#: :func:`features` and :func:`position_columns_of`
 POSITION_COLUMNS = 3
+#: channels per position column of every feature set (the rest are one each)
+_PER_POSITION = {"kinematic": 3, "speed": 3, "motion": 2, "periodic": 3}
+
+
+def position_columns_of(setting, n_columns: int, space: str = "cartesian") -> int:
+    """How many leading columns of data in ``space`` the neural detector reads as positions.
+
+    Parameters
+    ----------
+    setting : "auto", None or int
+        ``"auto"``: :data:`POSITION_COLUMNS` (x y z, then extra signals) for
+        Cartesian data; every column for joint data (joint angles of a
+        person or a robot, read as they are: no forward kinematics). None:
+        every column. An integer ``P >= 1``: the first ``P`` columns, the
+        rest extra signals.
+    n_columns : int
+        Columns of the data.
+    space : {"cartesian", "joint"}
+
+    Raises
+    ------
+    ValueError
+        An unknown setting, or data with fewer columns than the setting
+        reads as positions (the message names both).
+    """
+    n = int(n_columns)
+    bad = f"position_columns must be 'auto', None or a positive integer; got {setting!r}"
+    if isinstance(setting, str) and setting != "auto":
+        raise ValueError(bad)
+    if setting is None or (setting == "auto" and space != "cartesian"):
+        if n < 1:
+            raise ValueError("the data have no columns; at least one position is needed")
+        return n
+    if setting == "auto":
+        if n < POSITION_COLUMNS:
+            raise ValueError(
+                f"NeuralSegmenter reads Cartesian positions ({POSITION_COLUMNS} columns, then "
+                f"optional extra signals such as a force) with position_columns='auto' on "
+                f"{space} data (and on the arrays given to fit); the data have {n} column(s). "
+                f"For data that are not x y z (joint angles) give position_columns=None "
+                f"(every column a position) or their number"
+            )
+        return POSITION_COLUMNS
+    if isinstance(setting, bool) or not isinstance(setting, (int, np.integer)) or setting < 1:
+        raise ValueError(bad)
+    if n < int(setting):
+        raise ValueError(
+            f"position_columns={int(setting)} reads the first {int(setting)} columns as "
+            f"positions; the data have {n} column(s)"
+        )
+    return int(setting)
+
 
 #: ``"periodic"`` features: window and lags of the local autocorrelation (seconds)
 PERIODIC_WINDOW_S = 4.0
@@ -116,7 +178,7 @@ def periodicity(v: np.ndarray, window: int, lags: tuple[int, int]) -> np.ndarray
     return out
 
 
-#: how :func:`features` reads the columns after x y z
+#: how :func:`features` reads the columns after the positions
 SIGNAL_MODES = ("components", "norm")
 
 
@@ -126,18 +188,20 @@ def features(
     kind: str = "kinematic",
     window: int | None = None,
     signals: str = "components",
+    positions: int = POSITION_COLUMNS,
 ) -> np.ndarray:
-    """Per-step features of one Cartesian trajectory.
+    """Per-step features of one trajectory.
 
     Parameters
     ----------
-    x : ndarray, shape (T, 3 + E)
-        Cartesian positions, then ``E >= 0`` extra signals (a measured
-        force, a gripper opening), read as ``signals`` says.
+    x : ndarray, shape (T, P + E)
+        ``P = positions`` position columns (Cartesian x y z, or joint
+        angles), then ``E >= 0`` extra signals (a measured force, a gripper
+        opening), read as ``signals`` says.
     dt : float
     kind : {"kinematic", "speed", "motion", "periodic"}
-        ``"kinematic"``: position minus its mean (3), velocity (3),
-        acceleration (3), speed (1). ``"speed"`` adds three channels that
+        ``"kinematic"``: position minus its mean (P), velocity (P),
+        acceleration (P), speed (1, the norm of the velocity). ``"speed"`` adds three channels that
         expose the speed whatever its scale: the speed divided by the
         trajectory's 95th-percentile speed, the log of that ratio (floored
         at 1e-3) and its running mean over ``window`` samples (default
@@ -157,20 +221,21 @@ def features(
         does not change when the vector turns, as when the same tool presses
         on a tilted surface, just as the speed does not when the workspace
         turns.
+    positions : int
+        ``P``, the leading columns that are positions (default 3, x y z).
 
     Returns
     -------
-    ndarray, shape (T, n_features(kind, E, signals)), float32
+    ndarray, shape (T, n_features(kind, E, signals, P)), float32
     """
     if kind not in FEATURE_SETS:
         raise ValueError(f"features must be one of {tuple(FEATURE_SETS)}; got {kind!r}")
+    p = _checked_positions(positions)
     x = np.asarray(x)
-    if x.ndim != 2 or x.shape[1] < POSITION_COLUMNS:
-        raise ValueError(
-            f"x must have shape (T, {POSITION_COLUMNS} + n_extra): Cartesian positions first; "
-            f"got {x.shape}"
-        )
-    x, extra = x[:, :POSITION_COLUMNS], x[:, POSITION_COLUMNS:]
+    if x.ndim != 2 or x.shape[1] < p:
+        what = "Cartesian positions first" if p == POSITION_COLUMNS else "positions first"
+        raise ValueError(f"x must have shape (T, {p} + n_extra): {what}; got {x.shape}")
+    x, extra = x[:, :p], x[:, p:]
     extra = _signal_values(extra, signals)
     pos = x - x.mean(axis=0, keepdims=True)
     vel = np.gradient(x, dt, axis=0) if len(x) > 1 else np.zeros_like(x)
@@ -201,17 +266,30 @@ def _signal_values(extra: np.ndarray, signals: str) -> np.ndarray:
         return extra
     if extra.shape[1] % 3:
         raise ValueError(
-            f'signals="norm" reads the columns after x y z as 3-vectors; there are '
+            f'signals="norm" reads the columns after the positions as 3-vectors; there are '
             f"{extra.shape[1]}, not a multiple of 3"
         )
     return np.linalg.norm(extra.reshape(len(extra), -1, 3), axis=2)
 
 
-def n_features(kind: str, n_extra: int = 0, signals: str = "components") -> int:
-    """Channels of :func:`features` for ``n_extra`` signals beside the positions."""
+def _checked_positions(positions) -> int:
+    """``positions`` as a positive int (ValueError otherwise)."""
+    if isinstance(positions, bool) or not isinstance(positions, (int, np.integer)) or positions < 1:
+        raise ValueError(f"positions must be a positive integer; got {positions!r}")
+    return int(positions)
+
+
+def n_features(
+    kind: str, n_extra: int = 0, signals: str = "components", positions: int = POSITION_COLUMNS
+) -> int:
+    """Channels of :func:`features` for ``positions`` position columns and ``n_extra``
+    signals beside them: ``FEATURE_SETS[kind]`` for three positions, and
+    ``3P + 1``, ``3P + 4``, ``2P + 4``, ``3P + 6`` for ``P`` (kinematic, speed,
+    motion, periodic), plus two per signal (per 3-vector with ``"norm"``)."""
     if kind not in FEATURE_SETS:
         raise ValueError(f"features must be one of {tuple(FEATURE_SETS)}; got {kind!r}")
     if signals not in SIGNAL_MODES:
         raise ValueError(f"signals must be one of {SIGNAL_MODES}; got {signals!r}")
+    p = _checked_positions(positions)
     n = int(n_extra) if signals == "components" else int(n_extra) // 3
-    return FEATURE_SETS[kind] + 2 * n
+    return FEATURE_SETS[kind] + _PER_POSITION[kind] * (p - POSITION_COLUMNS) + 2 * n

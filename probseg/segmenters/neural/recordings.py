@@ -9,6 +9,15 @@ the recordings (``finetune``, :func:`finetune_on_recordings`), given the
 recordings' label sequences and segment lengths for decoding (``decode``)
 or its decision chosen on the recordings (``calibrate``). Nothing but the
 recordings at the given indices is read.
+
+Cartesian recordings (x y z, then extra signals such as a force) and joint
+recordings (a person's joint angles, with or without a robot) go through the
+same way: the detector's ``position_columns`` is resolved for the
+recordings' space (:func:`~.inputs.position_columns_of`; ``"auto"``: x y z,
+or every joint column), the tasks are stitched in the recordings' own space
+(no forward kinematics), and the augmentation of joint recordings, stitched
+or fine-tuned on, never rotates or tilts them and scales its offset by their
+spread (:meth:`probseg.simreal.AugmentConfig.for_space`).
 """
 
 from __future__ import annotations
@@ -18,7 +27,7 @@ import numpy as np
 from ...simreal import AugmentConfig, augment, stitch_like
 from .decoding import sequence_grammar
 from .ensemble import fit_members
-from .inputs import POSITION_COLUMNS
+from .inputs import position_columns_of
 from .networks import torch_and_device
 from .options import parse_transfer, stitching_options
 
@@ -33,18 +42,17 @@ def train_on_recordings(seg, recordings, indices=None, dt=None, n_stitched=None)
     if not idx:
         raise ValueError("fit_recordings needs at least one training recording")
     d = recordings.recordings[idx[0]].data.shape[1]
-    if d < POSITION_COLUMNS or recordings.space != "cartesian":
-        raise ValueError(
-            f"NeuralSegmenter reads Cartesian positions (3 columns, then optional extra "
-            f"signals such as a force); the recordings are {recordings.space!r} with {d} "
-            f"({recordings.dof_names}); use a Cartesian folder (or map joints through FK)"
-        )
+    space = recordings.space
+    try:
+        p = position_columns_of(seg.position_columns, d, space)
+    except ValueError as exc:
+        raise ValueError(f"{exc}; the recordings' columns: {recordings.dof_names}") from None
     dt_use = recordings.dt if recordings.dt is not None else dt
     for m, spec in enumerate(seg._member_specs()):
-        if spec.get("signals", seg.signals) == "norm" and (d - POSITION_COLUMNS) % 3:
+        if spec.get("signals", seg.signals) == "norm" and (d - p) % 3:
             raise ValueError(
-                f'signals="norm" (ensemble member {m}) reads the columns after x y z as '
-                f"3-vectors; the recordings have {d - POSITION_COLUMNS} such columns "
+                f'signals="norm" (ensemble member {m}) reads the columns after the {p} '
+                f"positions as 3-vectors; the recordings have {d - p} such columns "
                 f"({recordings.dof_names})"
             )
     real_x = [np.asarray(recordings.recordings[i].data, dtype=np.float64) for i in idx]
@@ -66,11 +74,11 @@ def train_on_recordings(seg, recordings, indices=None, dt=None, n_stitched=None)
         seed=seg.seed,
         options=stitching_options(opts),
         dt=dt_use,
-        position_columns=POSITION_COLUMNS,
+        position_columns=p,
     )
     # the "periodic" features for "auto": real speeds differ in scale from
     # stitched ones, and a periodic phase must be told from the reach before it
-    seg._fit_with(gen.X, gen.boundaries, gen.labels, dt_use, auto_features="periodic")
+    seg._fit_with(gen.X, gen.boundaries, gen.labels, dt_use, auto_features="periodic", space=space)
     seg.transfer_notes_ = list(gen.notes)
     seg.synthetic_val_f_ = seg.val_f_
     if "finetune" in opts and seg.finetune_epochs > 0:
@@ -89,19 +97,22 @@ def finetune_on_recordings(seg, gen, real_x, real_b, real_l, dt, n_stitched=None
     """Train ``seg``'s network ``finetune_epochs`` more epochs on augmented recordings.
 
     Every training recording gives ``stitched_n // (2 * len(real_x))``
-    augmented copies (at the noise level measured in them; a copy that lost
-    a boundary is dropped), mixed with as many of the stitched tasks
-    ``gen``; the learning rate is a third of ``lr``, and the epoch with the
-    best F on the recordings themselves is kept.
+    augmented copies (at the noise level measured in them, with the changes
+    of their space, :meth:`AugmentConfig.for_space`; a copy that lost a
+    boundary is dropped), mixed with as many of the stitched tasks ``gen``;
+    the learning rate is a third of ``lr``, and the epoch with the best F on
+    the recordings themselves is kept.
     """
     torch, device = torch_and_device(seg.threads, seg.device)
     rng = np.random.default_rng(np.random.SeedSequence([seg.seed, 3]))
-    acfg = AugmentConfig(noise=gen.stats.noise_level)
+    st = gen.stats
+    acfg = AugmentConfig.for_space(st.space, st.noise_level, st.spread)
+    p = seg._positions()
     n_copies = max(1, int(n_stitched or seg.stitched_n) // (2 * len(real_x)))
     fx, fb, fl = [], [], []
     for x, b, lab in zip(real_x, real_b, real_l, strict=True):
         for _ in range(n_copies):
-            y, nb = augment(x, b, acfg, rng, POSITION_COLUMNS)
+            y, nb = augment(x, b, acfg, rng, p, st.space)
             if len(nb) == len(b):
                 fx.append(y)
                 fb.append(nb)

@@ -18,9 +18,8 @@ from ..._validation import seconds_to_samples
 from ..base import Segmenter, checked_boundaries, peaks_to_boundaries, resample
 from .decoding import decode_outputs
 from .ensemble import fit_members, member_specs, mix_outputs
-from .inputs import FEATURE_SETS, POSITION_COLUMNS, SIGNAL_MODES, features, n_features
+from .inputs import POSITION_COLUMNS, features, n_features, position_columns_of
 from .networks import (
-    ARCHS,
     boundary_proba,
     boundary_probabilities,
     build_net,
@@ -28,7 +27,7 @@ from .networks import (
     network_outputs,
     torch_and_device,
 )
-from .options import parse_transfer
+from .options import check_settings
 from .recordings import train_on_recordings
 from .training import TrainingMixin, tune_decision
 
@@ -110,9 +109,18 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
         thread each unless ``threads`` is set). With ``threads=1`` the
         result does not depend on it.
     signals : {"components", "norm"}
-        How the columns after x y z enter the features (see
+        How the columns after the positions enter the features (see
         :func:`features`): each column on its own, or the norm of each
         3-vector (a force), which a turned surface does not change.
+    position_columns : "auto", None or int
+        Leading columns read as positions (position, velocity, acceleration
+        and speed features; the rest are extra signals), resolved at fit time
+        by :func:`position_columns_of` into ``position_columns_`` (saved with
+        the model). ``"auto"``: the three Cartesian x y z columns for
+        :meth:`fit` and for Cartesian recordings, and every column for joint
+        recordings in :meth:`fit_recordings` (a person's joint angles, read as
+        they are: no forward kinematics). None: every column. An integer: that
+        many. Give None (or the number) to :meth:`fit` on joint data.
     ensemble : int or list of dict
         Networks to train and average (a mixture of their boundary and
         label probabilities). An int ``k``: ``k`` members with seeds
@@ -135,7 +143,6 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
     #: library of the training recordings' segments (the paper's protocol), not
     #: on the recordings themselves (:meth:`fit_recordings`)
     trains_on_stitched = True
-    position_columns = POSITION_COLUMNS
 
     def __init__(
         self,
@@ -169,6 +176,7 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
         ensemble: int | list = 1,
         signals: str = "components",
         n_jobs: int = 1,
+        position_columns: str | int | None = "auto",
     ) -> None:
         self.arch = arch
         self.width = width
@@ -200,6 +208,7 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
         self.ensemble = ensemble
         self.signals = signals
         self.n_jobs = n_jobs
+        self.position_columns = position_columns
 
     @classmethod
     def _get_test_params(cls) -> dict:
@@ -230,55 +239,8 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
 
     # --------------------------------------------------------------- setup
     def _validate(self) -> None:
-        """Refuse settings out of range before anything is trained."""
-        if self.arch not in ARCHS:
-            raise ValueError(f"arch must be one of {ARCHS}; got {self.arch!r}")
-        for name in ("width", "depth", "kernel", "epochs", "batch_size", "patience"):
-            v = getattr(self, name)
-            if int(v) != v or v < 1:
-                raise ValueError(f"{name} must be a positive integer; got {v!r}")
-        if self.kernel % 2 == 0:
-            raise ValueError(f"kernel must be odd (centred convolutions); got {self.kernel}")
-        if not 0 < self.val_fraction < 1:
-            raise ValueError(f"val_fraction must be in (0, 1); got {self.val_fraction}")
-        if self.model_dt is not None and not self.model_dt > 0:
-            raise ValueError(f"model_dt must be > 0 seconds or None; got {self.model_dt}")
-        if self.features != "auto" and self.features not in FEATURE_SETS:
-            raise ValueError(
-                f"features must be 'auto' or one of {tuple(FEATURE_SETS)}; got {self.features!r}"
-            )
-
-        parse_transfer(self.transfer)
-        if self.decode_scale is not None and not (
-            np.isfinite(self.decode_scale) and self.decode_scale > 0
-        ):
-            raise ValueError(f"decode_scale must be > 0 or None; got {self.decode_scale!r}")
-        for name in ("stitched_n", "finetune_epochs", "n_jobs"):
-            v = getattr(self, name)
-            if int(v) != v or v < 1:
-                raise ValueError(f"{name} must be a positive integer; got {v!r}")
-        if self.signals not in SIGNAL_MODES:
-            raise ValueError(f"signals must be one of {SIGNAL_MODES}; got {self.signals!r}")
-        specs = self._member_specs()
-        shared = None
-        for m, spec in enumerate(specs):
-            opts = set(parse_transfer(spec.get("transfer", self.transfer)))
-            if spec.get("features", "auto") not in ("auto", *FEATURE_SETS):
-                raise ValueError(
-                    f"ensemble[{m}]: features must be 'auto' or one of {tuple(FEATURE_SETS)}; "
-                    f"got {spec['features']!r}"
-                )
-            if spec.get("signals", self.signals) not in SIGNAL_MODES:
-                raise ValueError(
-                    f"ensemble[{m}]: signals must be one of {SIGNAL_MODES}; got {spec['signals']!r}"
-                )
-            key = opts & {"decode", "calibrate"}
-            if shared is not None and key != shared:
-                raise ValueError(
-                    f"ensemble[{m}]: every member needs the same decode and calibrate options; "
-                    f"member 0 has {sorted(shared)}, this one {sorted(key)}"
-                )
-            shared = key
+        """Refuse settings out of range before anything is trained (:func:`check_settings`)."""
+        check_settings(self)
 
     def _is_ensemble(self) -> bool:
         """Members to train: a list of settings (even of one), or more than one seed."""
@@ -316,8 +278,14 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
         """Features (not standardised) of trajectories resampled to the model's rate."""
         step = self.model_dt_ if self.model_dt_ is not None else 1.0
         window = None if self.model_dt_ is not None else 25
-        kind = self._feature_kind()
-        return [features(self._to_model_rate(x, dt), step, kind, window, self.signals) for x in X]
+        kind, p = self._feature_kind(), self._positions()
+        return [
+            features(self._to_model_rate(x, dt), step, kind, window, self.signals, p) for x in X
+        ]
+
+    def _positions(self) -> int:
+        """Position columns of the fitted model (3 for files saved before the setting)."""
+        return int(getattr(self, "position_columns_", None) or POSITION_COLUMNS)
 
     def _feature_kind(self) -> str:
         """The feature set in use: ``features``, with ``"auto"`` resolved at fit time."""
@@ -355,32 +323,34 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
         *,
         auto_features: str = "kinematic",
         split_seed: int | None = None,
+        space: str = "cartesian",
     ) -> NeuralSegmenter:
-        """:meth:`fit`, with the feature set of ``features="auto"`` and the seed of the
-        validation split given (None: ``seed``)."""
+        """:meth:`fit`, with the feature set of ``features="auto"``, the seed of the
+        validation split (None: ``seed``) and the data's space (for
+        ``position_columns="auto"``) given."""
         X, boundaries, labels, dt = self._fit_inputs(X, boundaries, labels, dt)
         seed = self.seed if split_seed is None else split_seed
-        self._train(X, boundaries, labels, dt, auto_features=auto_features, split_seed=seed)
+        self._train(
+            X, boundaries, labels, dt, auto_features=auto_features, split_seed=seed, space=space
+        )
         self._fitted_on(X, dt)
         return self
 
-    def _train(self, X, boundaries, labels, dt, *, auto_features: str, split_seed: int) -> None:
+    def _train(
+        self, X, boundaries, labels, dt, *, auto_features: str, split_seed: int, space="cartesian"
+    ) -> None:
         """Train the network (or the ensemble's members) on validated trajectories.
 
         ``auto_features`` is the feature set ``features="auto"`` stands for;
-        ``split_seed`` draws the validation split.
+        ``split_seed`` draws the validation split; ``space`` is the data's.
         """
         self._validate()
         if self._is_ensemble():
-            fit_members(self, "fit", (X, boundaries, labels, dt))
+            fit_members(self, "fit", (X, boundaries, labels, dt), {"space": space})
             return
         self.members_ = []
+        self.position_columns_ = position_columns_of(self.position_columns, X[0].shape[1], space)
         torch, device = torch_and_device(self.threads, self.device)
-        if X[0].shape[1] < POSITION_COLUMNS:
-            raise ValueError(
-                f"NeuralSegmenter reads Cartesian positions (3 columns, then optional extra "
-                f"signals); X has {X[0].shape[1]}"
-            )
         if self.model_dt is not None and dt is None:
             raise ValueError(
                 "the training data have no dt; give model_dt=None to run at the data's sample rate"
@@ -395,7 +365,8 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
             self.features_ = auto_features
         else:
             self.features_ = self.features
-        raw = [features(x, step, self.features_, window, self.signals) for x in Xm]
+        p = self._positions()
+        raw = [features(x, step, self.features_, window, self.signals, p) for x in Xm]
         cat = np.concatenate(raw)
         self.feat_mean_ = cat.mean(axis=0).astype(np.float32)
         self.feat_std_ = (cat.std(axis=0) + 1e-6).astype(np.float32)
@@ -416,7 +387,7 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
         torch.manual_seed(self.seed)
         net = build_net(
             self.arch,
-            n_features(self._feature_kind(), X[0].shape[1] - POSITION_COLUMNS, self.signals),
+            n_features(self._feature_kind(), X[0].shape[1] - p, self.signals, p),
             self.width,
             self.depth,
             self.kernel,
@@ -466,10 +437,13 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
         Parameters
         ----------
         recordings : RecordingSet
-            At one rate (``probseg.recordings.resample_recordings``); Cartesian
-            positions in the first three columns, then any extra signals
-            (stitched and augmented with the positions; see
-            :func:`probseg.simreal.stitch_like`, ``position_columns``).
+            At one rate (``probseg.recordings.resample_recordings``):
+            Cartesian positions in the first three columns, then any extra
+            signals (stitched and augmented with the positions; see
+            :func:`probseg.simreal.stitch_like`, ``position_columns``), or
+            joint recordings (every column a position with
+            ``position_columns="auto"``; stitched in joint space, and
+            augmented without rotation or tilt).
         indices : sequence of int, optional
             Training recordings (default all).
         dt : float, optional
@@ -664,9 +638,10 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
         if self.members_:
             self.net_ = self.members_[0].net_
             return
+        p = self._positions()
         net = build_net(
             self.arch,
-            n_features(self._feature_kind(), int(self.n_dofs_) - POSITION_COLUMNS, self.signals),
+            n_features(self._feature_kind(), int(self.n_dofs_) - p, self.signals, p),
             self.width,
             self.depth,
             self.kernel,
