@@ -3,16 +3,25 @@
 Every unsupervised baseline with tunable settings uses the same procedure
 when it is fitted with ground-truth boundaries:
 
-1. **Subsample** the training set: at most ``max_tune`` trajectories, drawn
-   without replacement by ``numpy.random.default_rng(seed)`` and kept in their
+1. **Cut** long trajectories into pieces (:func:`tuning_pieces`): a
+   trajectory longer than ``piece_samples`` (``PIECE_SAMPLES`` = 1000, or
+   three median training segments when that is more) is cut at its
+   ground-truth boundaries into runs of whole segments of at most that many
+   samples (a longer segment on its own into equal chunks). The change-point
+   costs grow with the square of a trajectory's length, so the pieces bound
+   the cost of every candidate by ``max_tune`` times that of one piece
+   however long the recordings; a trajectory of the generated benchmark
+   tasks (under 1000 samples) is one piece, as before.
+2. **Subsample** the pieces: at most ``max_tune``, drawn without
+   replacement by ``numpy.random.default_rng(seed)`` and kept in their
    original order (all of them when there are fewer). The test data are never
    seen: only the ``X`` and ``boundaries`` handed to ``fit`` enter here.
-2. **Evaluate** every candidate of a documented grid (a list of settings
+3. **Evaluate** every candidate of a documented grid (a list of settings
    dicts, in a fixed order): predict the boundaries of the subsample with
    those settings and score them against the training boundaries with the
    micro-averaged neighbourhood F-score (:func:`probseg.metrics.f_score`) at
    the tuning margin (the baseline's ``margin_s`` / ``margin_samples``).
-3. **Choose** the candidate with the highest F-score; ties go to the earliest
+4. **Choose** the candidate with the highest F-score; ties go to the earliest
    candidate of the grid (the grids are ordered so that the earlier of two
    equal candidates is the more conservative one, see each baseline).
 
@@ -31,13 +40,19 @@ from dataclasses import dataclass, field
 import numpy as np
 
 __all__ = [
+    "PIECE_SAMPLES",
     "TuningResult",
     "float_samples",
     "grid_candidates",
     "grid_search",
     "subsample",
     "tuning_margin",
+    "tuning_pieces",
 ]
+
+#: longest tuning piece in samples (at the fitted rate), unless three median
+#: training segments are longer
+PIECE_SAMPLES = 1000
 
 
 @dataclass
@@ -54,12 +69,15 @@ class TuningResult:
         Every candidate, in grid order, as ``{"params": ..., "f": ...}``.
     indices : list of int
         The training trajectories used (indices into the ``X`` given).
+    pieces : list of (int, int, int)
+        The pieces tuned on: ``(trajectory, start, end)``.
     """
 
     params: dict
     score: float
     table: list = field(default_factory=list)
     indices: list = field(default_factory=list)
+    pieces: list = field(default_factory=list)
 
 
 def grid_candidates(grid: Mapping[str, Sequence] | Sequence[Mapping]) -> list[dict]:
@@ -90,6 +108,51 @@ def subsample(n: int, max_tune: int | None, seed) -> list[int]:
         raise ValueError(f"max_tune must be a positive integer or None; got {max_tune!r}")
     rng = np.random.default_rng(seed)
     return sorted(int(i) for i in rng.choice(n, size=int(max_tune), replace=False))
+
+
+def tuning_pieces(
+    lengths: Sequence[int], boundaries: Sequence[np.ndarray], max_len: int | None
+) -> list[tuple[int, int, int]]:
+    """Pieces ``(trajectory, start, end)`` of at most ``max_len`` samples.
+
+    A trajectory of at most ``max_len`` samples (or any, with ``max_len``
+    None) is one piece. A longer one is cut at its ground-truth boundaries:
+    whole segments are gathered while the piece stays within ``max_len``; a
+    segment longer than ``max_len`` becomes ``ceil(length / max_len)`` chunks
+    of equal length. The pieces tile every trajectory.
+    """
+    if max_len is not None and (int(max_len) != max_len or max_len < 2):
+        raise ValueError(f"max_len must be an integer >= 2 or None; got {max_len!r}")
+    out: list[tuple[int, int, int]] = []
+    for i, (t, b) in enumerate(zip(lengths, boundaries, strict=True)):
+        t = int(t)
+        if max_len is None or t <= max_len:
+            out.append((i, 0, t))
+            continue
+        edges = [0, *(int(v) for v in np.asarray(b, dtype=np.int64)), t]
+        start = end = 0
+        for nxt in edges[1:]:
+            if nxt - start <= max_len:
+                end = nxt
+                continue
+            if end > start:
+                out.append((i, start, end))
+                start = end
+            if nxt - start > max_len:
+                n = int(np.ceil((nxt - start) / max_len))
+                cuts = np.linspace(start, nxt, n + 1).round().astype(int)
+                out += [(i, int(a), int(c)) for a, c in zip(cuts[:-2], cuts[1:-1], strict=True)]
+                start = int(cuts[-2])
+            end = nxt
+        out.append((i, start, end))
+    return out
+
+
+def piece_length(boundaries: Sequence[np.ndarray], lengths: Sequence[int]) -> int:
+    """The longest tuning piece: ``PIECE_SAMPLES``, or three median segments when longer."""
+    from probseg.signal import median_segment_length
+
+    return max(PIECE_SAMPLES, int(np.ceil(3 * median_segment_length(boundaries, lengths))))
 
 
 def tuning_margin(segmenter, dt) -> int:
@@ -149,6 +212,7 @@ def grid_search(
     max_tune: int | None = 50,
     seed=0,
     prepare: Callable[[list], list] | None = None,
+    piece_samples: int | None | str = "auto",
 ) -> TuningResult:
     """Choose the settings that maximise the training F-score (module docstring).
 
@@ -165,12 +229,15 @@ def grid_search(
     margin : int
         Tuning margin in samples.
     max_tune : int or None
-        At most this many trajectories are used (None: all).
+        At most this many pieces are used (None: all).
     seed : int
         Seed of the subsample.
     prepare : callable, optional
-        Applied once to the subsampled trajectories (e.g. to compute features
+        Applied once to the subsampled pieces (e.g. to compute features
         shared by all candidates).
+    piece_samples : int, None or "auto"
+        Longest piece (:func:`tuning_pieces`; None: whole trajectories;
+        ``"auto"``: :func:`piece_length`).
 
     Returns
     -------
@@ -179,9 +246,16 @@ def grid_search(
     from probseg.metrics import f_score
 
     candidates = grid_candidates(grid)
-    idx = subsample(len(X), max_tune, seed)
-    xs = [X[i] for i in idx]
-    truth = [np.asarray(boundaries[i], dtype=np.int64) for i in idx]
+    lengths = [len(x) for x in X]
+    if piece_samples == "auto":
+        piece_samples = piece_length(boundaries, lengths)
+    pieces = tuning_pieces(lengths, boundaries, piece_samples)
+    chosen = [pieces[k] for k in subsample(len(pieces), max_tune, seed)]
+    xs, truth = [], []
+    for i, lo, hi in chosen:
+        b = np.asarray(boundaries[i], dtype=np.int64)
+        xs.append(X[i][lo:hi])
+        truth.append(b[(b > lo) & (b < hi)] - lo)
     items = prepare(xs) if prepare is not None else xs
     best, best_f, table = None, -np.inf, []
     for cand in candidates:
@@ -191,7 +265,8 @@ def grid_search(
         table.append({"params": _jsonable(cand), "f": f})
         if f > best_f + 1e-12:
             best, best_f = cand, f
-    return TuningResult(params=dict(best), score=best_f, table=table, indices=idx)
+    idx = sorted({i for i, _, _ in chosen})
+    return TuningResult(params=dict(best), score=best_f, table=table, indices=idx, pieces=chosen)
 
 
 def _clean(b, t: int) -> np.ndarray:

@@ -44,16 +44,21 @@ chosen on the training data.
 Settings chosen on the training data
 ------------------------------------
 With training boundaries and ``tune=True``, the shared procedure of
-:mod:`baselines._tuning` picks (``features``, ``penalty``) maximising the
-micro F-score at the tuning margin (``margin_s``, default 0.1 s) on at most
-``max_tune`` training trajectories. The grid is the product of the feature
+:mod:`baselines._tuning` picks (KernelCPD: ``kernel``,) ``features`` and
+``penalty`` maximising the micro F-score at the tuning margin (``margin_s``,
+default 0.1 s) on at most ``max_tune`` training pieces (trajectories, or runs
+of whole segments of long ones). The grid is the product of the kernels
+(KernelCPD with ``kernel="auto"``, the default: ``KERNELS``, linear first, so
+a tie keeps the cheaper mean-shift model), the feature
 candidates (``[features]`` unless ``"auto"``) and ``penalty_grid``
 (KernelCPD: ``PENALTY_GRID``, 17 values ``10**-2 .. 10**2``, quarter decades;
 Pelt: ``PELT_PENALTY_GRID``, 7 values ``10**-2 .. 10**1``, half decades,
 because pure-Python Pelt is slow and slowest at high penalties). Candidates
 run from the highest penalty down within each feature set, so a tie goes to
-the larger penalty (fewer boundaries). ``kernel`` / ``model``,
-``min_segment`` and ``jump`` are not tuned.
+the larger penalty (fewer boundaries). Pelt's ``model``, ``min_segment``
+and ``jump`` are not tuned. The rbf kernel matters on real recordings whose
+segments differ in their distribution rather than their mean (motion capture:
+CMU subject 86, F@0.25 s 0.17 with the linear kernel, 0.35 chosen per fold).
 
 Cost
 ----
@@ -61,7 +66,14 @@ KernelCPD is ruptures' C implementation. Pelt is pure Python: its ``"l2"``
 model is computed here from running sums (O(1) per segment, the same optimum
 as ruptures' own l2 cost); the ``"rbf"`` model uses ruptures' cost,
 O(segment length^2) per evaluation. Hence Pelt's defaults ``jump=5``, a
-coarser penalty grid and ``max_tune=20``.
+coarser penalty grid and ``max_tune=20``. Both grow with the square of a
+trajectory's length; three things keep them bounded on long recordings:
+``fit_recordings`` fits at the scale of the movement (``Segmenter.fit_rate``;
+``min_segment_s`` and the smoothing are in seconds, so they follow the rate,
+``jump`` counts samples at that rate), tuning runs on pieces of at most
+``baselines._tuning.PIECE_SAMPLES`` samples, and the rbf kernel's ``gamma``
+comes from :func:`median_gamma` on at most ``GAMMA_SAMPLES`` samples instead
+of ruptures' full Gram matrix.
 """
 
 from __future__ import annotations
@@ -94,6 +106,10 @@ FEATURE_GRID = ("pos+vel", "vel", "direction", "smooth_direction")
 PENALTY_GRID = tuple(float(v) for v in np.logspace(-2, 2, 17))
 #: Pelt penalty multipliers (half decades, 1e-2 .. 1e1)
 PELT_PENALTY_GRID = tuple(float(v) for v in np.logspace(-2, 1, 7))
+#: kernels tried by ``kernel="auto"`` (in this order: a tie goes to the linear one)
+KERNELS = ("linear", "rbf")
+#: the rbf kernel's median heuristic reads at most this many samples of a signal
+GAMMA_SAMPLES = 1000
 _DIRECTION_EPS = 0.05
 
 
@@ -143,6 +159,26 @@ def trajectory_features(
     return u
 
 
+def median_gamma(f: np.ndarray) -> float:
+    """The rbf kernel's ``gamma`` by the median heuristic, on a bounded sample.
+
+    ``1 / median`` of the squared distances between all pairs of rows of
+    ``f`` (1 when that median is 0), as ruptures computes it when no
+    ``gamma`` is given, but on at most ``GAMMA_SAMPLES`` evenly spaced rows
+    (every ``ceil(n / GAMMA_SAMPLES)``-th): ruptures' own heuristic builds
+    the full ``n x n`` Gram matrix, 900 MB for a recording of 10 000
+    samples. Signals of up to ``GAMMA_SAMPLES`` rows get ruptures' value.
+    """
+    from scipy.spatial.distance import pdist
+
+    f = np.asarray(f, dtype=np.float64)
+    f = f.reshape(-1, 1) if f.ndim == 1 else f
+    step = max(1, int(np.ceil(len(f) / GAMMA_SAMPLES)))
+    d = pdist(f[::step], metric="sqeuclidean")
+    med = float(np.median(d)) if len(d) else 0.0
+    return 1.0 / med if med != 0 else 1.0
+
+
 class _CumsumL2Cost(BaseCost):
     """The ``"l2"`` cost (squared deviation from the segment mean) in O(1) per segment.
 
@@ -184,12 +220,16 @@ class _ChangePoint(Segmenter):
     min_length = 3
     _default_penalty_grid: tuple = PENALTY_GRID
 
-    # subclasses: _algo(min_size) -> unfitted ruptures estimator;
-    # _columns_factor(n_features) -> the c of the penalty
-    def _algo(self, min_size: int):  # pragma: no cover - abstract
+    # subclasses: _costs() -> the cost names to try (kernels / models);
+    # _algo(min_size, f, cost) -> unfitted ruptures estimator for signal f;
+    # _columns_factor(n_features, cost) -> the c of the penalty
+    def _costs(self) -> list[str]:  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def _columns_factor(self, n_features: int) -> float:  # pragma: no cover - abstract
+    def _algo(self, min_size: int, f: np.ndarray, cost: str):  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _columns_factor(self, n_features: int, cost: str) -> float:  # pragma: no cover
         raise NotImplementedError
 
     def _check_common(self) -> None:
@@ -214,17 +254,17 @@ class _ChangePoint(Segmenter):
         f = trajectory_features(x, kind, float(self.smooth_), float(self.direction_smooth_))
         return f[:: int(self.downsample)]
 
-    def _fitted_algo(self, f: np.ndarray):
+    def _fitted_algo(self, f: np.ndarray, cost: str):
         """A ruptures estimator fitted to ``f``, or None when ``f`` is too short."""
         min_size = int(self.min_size_)
         if len(f) < 2 * min_size:
             return None
-        return self._algo(min_size).fit(f)
+        return self._algo(min_size, f, cost).fit(f)
 
-    def _run(self, algo, f: np.ndarray, penalty: float) -> np.ndarray:
+    def _run(self, algo, f: np.ndarray, penalty: float, cost: str) -> np.ndarray:
         if algo is None:
             return np.zeros(0, dtype=np.int64)
-        pen = float(penalty) * self._columns_factor(f.shape[1]) * np.log(max(len(f), 2))
+        pen = float(penalty) * self._columns_factor(f.shape[1], cost) * np.log(max(len(f), 2))
         try:
             bkps = algo.predict(pen=pen)
         except (BadSegmentationParameters, NotEnoughPoints):
@@ -245,6 +285,8 @@ class _ChangePoint(Segmenter):
         self.min_size_ = max(1, int(np.ceil(m / int(self.downsample))))
         self.features_ = "pos+vel" if self.features == "auto" else self.features
         self.penalty_ = float(self.penalty)
+        costs = self._costs()
+        setattr(self, self._cost_attr, costs[0])
         self.tuning_score_ = None
         self.tuning_table_ = []
         if boundaries is None or not self.tune:
@@ -256,21 +298,23 @@ class _ChangePoint(Segmenter):
         pens = sorted(
             (float(p) for p in (self.penalty_grid or self._default_penalty_grid)), reverse=True
         )
-        cands = [{"features": k, "penalty": p} for k in kinds for p in pens]
+        key = self._cost_attr.rstrip("_")
+        cands = [{key: c, "features": k, "penalty": p} for c in costs for k in kinds for p in pens]
 
         def prepare(xs):
-            out = {}
-            for k in kinds:
-                sigs = [self._signal(x, k) for x in xs]
-                out[k] = [(f, self._fitted_algo(f)) for f in sigs]
-            return out
+            sigs = {k: [self._signal(x, k) for x in xs] for k in kinds}
+            pairs = [(c, k) for c in costs for k in kinds]
+            return {(c, k): [(f, self._fitted_algo(f, c)) for f in sigs[k]] for c, k in pairs}
 
         def predict(items, c):
-            return [self._run(a, f, c["penalty"]) for f, a in items[c["features"]]]
+            return [
+                self._run(a, f, c["penalty"], c[key]) for f, a in items[(c[key], c["features"])]
+            ]
 
         res = grid_search(
             predict, X, boundaries, cands, margin, self.max_tune, self.seed, prepare=prepare
         )
+        setattr(self, self._cost_attr, res.params[key])
         self.features_ = res.params["features"]
         self.penalty_ = float(res.params["penalty"])
         self.tuning_score_ = res.score
@@ -283,7 +327,8 @@ class _ChangePoint(Segmenter):
         out = []
         for x in X:
             f = self._signal(x, self.features_)
-            out.append(self._run(self._fitted_algo(f), f, self.penalty_))
+            cost = getattr(self, self._cost_attr, None) or self._costs()[0]
+            out.append(self._run(self._fitted_algo(f, cost), f, self.penalty_, cost))
         return out
 
 
@@ -294,12 +339,14 @@ class KernelCPDSegmenter(_ChangePoint):
 
     Parameters
     ----------
-    kernel : {"linear", "rbf"}
+    kernel : {"auto", "linear", "rbf"}
         ``"linear"``: changes of the mean (the ``"l2"`` cost); ``"rbf"``:
-        changes of the distribution (Gaussian kernel).
+        changes of the distribution (Gaussian kernel); ``"auto"``: chosen on
+        the training data among ``KERNELS`` (``"linear"`` without training
+        boundaries).
     gamma : float, optional
-        rbf kernel parameter; None uses ruptures' median heuristic on each
-        trajectory.
+        rbf kernel parameter; None uses the median heuristic on each
+        trajectory (:func:`median_gamma`).
     features : {"auto", "pos+vel", "pos", "vel", "direction"}
     penalty : float
         Penalty multiplier used when not tuned (> 0).
@@ -319,9 +366,13 @@ class KernelCPDSegmenter(_ChangePoint):
     margin_s, margin_samples : float, int
         Tuning margin.
     max_tune : int or None
-        At most this many training trajectories are used for tuning.
+        At most this many training pieces (trajectories, or parts of long
+        ones: :mod:`baselines._tuning`) are used for tuning.
     seed : int
         Seed of the tuning subsample.
+    fit_rate : "movement", "data" or float
+        The rate ``fit_recordings`` fits at (``Segmenter.fit_rate``: the
+        movement's by default); ``fit`` takes the data as given.
 
     Attributes
     ----------
@@ -337,7 +388,7 @@ class KernelCPDSegmenter(_ChangePoint):
 
     def __init__(
         self,
-        kernel: str = "linear",
+        kernel: str = "auto",
         gamma: float | None = None,
         features: str = "auto",
         penalty: float = 1.0,
@@ -355,6 +406,7 @@ class KernelCPDSegmenter(_ChangePoint):
         margin_samples: int | None = None,
         max_tune: int | None = 50,
         seed: int = 0,
+        fit_rate="movement",
     ):
         self.kernel = kernel
         self.gamma = gamma
@@ -374,6 +426,7 @@ class KernelCPDSegmenter(_ChangePoint):
         self.margin_samples = margin_samples
         self.max_tune = max_tune
         self.seed = seed
+        self.fit_rate = fit_rate
 
     @classmethod
     def _get_test_params(cls) -> dict:
@@ -387,18 +440,25 @@ class KernelCPDSegmenter(_ChangePoint):
             "max_tune": 5,
         }
 
+    _cost_attr = "kernel_"
+
     def _check_specific(self) -> None:
-        if self.kernel not in ("linear", "rbf"):
-            raise ValueError(f"kernel must be 'linear' or 'rbf'; got {self.kernel!r}")
+        if self.kernel not in ("auto", *KERNELS):
+            raise ValueError(f"kernel must be 'auto', 'linear' or 'rbf'; got {self.kernel!r}")
         if self.gamma is not None and not (np.isfinite(self.gamma) and self.gamma > 0):
             raise ValueError(f"gamma must be a number > 0 or None; got {self.gamma!r}")
 
-    def _algo(self, min_size: int):
-        params = None if self.gamma is None or self.kernel != "rbf" else {"gamma": self.gamma}
-        return rpt.KernelCPD(kernel=self.kernel, min_size=min_size, params=params)
+    def _costs(self) -> list[str]:
+        return list(KERNELS) if self.kernel == "auto" else [self.kernel]
 
-    def _columns_factor(self, n_features: int) -> float:
-        return float(n_features) if self.kernel == "linear" else 1.0
+    def _algo(self, min_size: int, f: np.ndarray, cost: str):
+        params = None
+        if cost == "rbf":
+            params = {"gamma": self.gamma if self.gamma is not None else median_gamma(f)}
+        return rpt.KernelCPD(kernel=cost, min_size=min_size, params=params)
+
+    def _columns_factor(self, n_features: int, cost: str) -> float:
+        return float(n_features) if cost == "linear" else 1.0
 
 
 class PeltSegmenter(_ChangePoint):
@@ -447,6 +507,7 @@ class PeltSegmenter(_ChangePoint):
         margin_samples: int | None = None,
         max_tune: int | None = 20,
         seed: int = 0,
+        fit_rate="movement",
     ):
         self.model = model
         self.jump = jump
@@ -466,6 +527,7 @@ class PeltSegmenter(_ChangePoint):
         self.margin_samples = margin_samples
         self.max_tune = max_tune
         self.seed = seed
+        self.fit_rate = fit_rate
 
     @classmethod
     def _get_test_params(cls) -> dict:
@@ -487,10 +549,15 @@ class PeltSegmenter(_ChangePoint):
         if isinstance(j, bool) or int(j) != j or j < 1:
             raise ValueError(f"jump must be an integer >= 1; got {j!r}")
 
-    def _algo(self, min_size: int):
-        if self.model == "l2":
-            return rpt.Pelt(custom_cost=_CumsumL2Cost(), min_size=min_size, jump=int(self.jump))
-        return rpt.Pelt(model=self.model, min_size=min_size, jump=int(self.jump))
+    _cost_attr = "model_"
 
-    def _columns_factor(self, n_features: int) -> float:
-        return float(n_features) if self.model == "l2" else 1.0
+    def _costs(self) -> list[str]:
+        return [self.model]
+
+    def _algo(self, min_size: int, f: np.ndarray, cost: str):
+        if cost == "l2":
+            return rpt.Pelt(custom_cost=_CumsumL2Cost(), min_size=min_size, jump=int(self.jump))
+        return rpt.Pelt(model=cost, min_size=min_size, jump=int(self.jump))
+
+    def _columns_factor(self, n_features: int, cost: str) -> float:
+        return float(n_features) if cost == "l2" else 1.0

@@ -39,7 +39,7 @@ Settings chosen on the training data (limited: ClaSP is slow)
 --------------------------------------------------------------
 With training boundaries and ``tune=True``, the shared procedure of
 :mod:`baselines._tuning` evaluates, on at most ``max_tune`` (default 10)
-training trajectories, the product of
+training trajectories (or pieces of long ones), the product of
 
 * ``window_fraction`` in ``WINDOW_FRACTION_GRID`` (0.5, 0.35, 0.25), when
   ``window_size="train"``;
@@ -120,9 +120,13 @@ class ClaSPSegmenter(Segmenter):
     margin_s, margin_samples : float, int
         Tuning margin.
     max_tune : int or None
-        At most this many training trajectories are used for tuning.
+        At most this many training pieces (trajectories, or parts of long
+        ones: :mod:`baselines._tuning`) are used for tuning.
     seed : int
         Seed of the tuning subsample.
+    fit_rate : "movement", "data" or float
+        The rate ``fit_recordings`` fits at (``Segmenter.fit_rate``: the
+        movement's by default); ``fit`` takes the data as given.
 
     Attributes
     ----------
@@ -170,6 +174,7 @@ class ClaSPSegmenter(Segmenter):
         margin_samples: int | None = None,
         max_tune: int | None = 10,
         seed: int = 0,
+        fit_rate="movement",
     ):
         self.signal = signal
         self.window_size = window_size
@@ -194,6 +199,7 @@ class ClaSPSegmenter(Segmenter):
         self.margin_samples = margin_samples
         self.max_tune = max_tune
         self.seed = seed
+        self.fit_rate = fit_rate
 
     @classmethod
     def _get_test_params(cls) -> dict:

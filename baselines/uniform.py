@@ -30,6 +30,9 @@ class UniformSegmenter(Segmenter):
     n_segments : int, optional
         Used only when ``fit`` gets no boundaries: the segment length is the
         median training trajectory length over ``n_segments``.
+    fit_rate : "movement", "data" or float
+        The rate ``fit_recordings`` fits at (``Segmenter.fit_rate``: the
+        movement's by default); ``fit`` takes the data as given.
 
     Attributes
     ----------
@@ -41,8 +44,9 @@ class UniformSegmenter(Segmenter):
     has_proba = False
     min_length = 3
 
-    def __init__(self, n_segments: int | None = None):
+    def __init__(self, n_segments: int | None = None, fit_rate="movement"):
         self.n_segments = n_segments
+        self.fit_rate = fit_rate
 
     @classmethod
     def _get_test_params(cls) -> dict:

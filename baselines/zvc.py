@@ -40,7 +40,7 @@ Settings chosen on the training data
 With training boundaries (``fit(X, boundaries)``) and ``tune=True``, the
 shared procedure of :mod:`baselines._tuning` picks, by the highest training
 F-score at the tuning margin (``margin_s``, default 0.1 s) on at most
-``max_tune`` trajectories:
+``max_tune`` trajectories (or pieces of long ones):
 
 * ``threshold`` from ``threshold_grid`` (default ``THRESHOLD_GRID``,
   fractions of the speed scale ``q``, increasing);
@@ -172,9 +172,13 @@ class ZeroVelocitySegmenter(Segmenter):
     margin_s, margin_samples : float, int
         Tuning margin in seconds or samples (samples win).
     max_tune : int or None
-        At most this many training trajectories are used for tuning.
+        At most this many training pieces (trajectories, or parts of long
+        ones: :mod:`baselines._tuning`) are used for tuning.
     seed : int
         Seed of the tuning subsample.
+    fit_rate : "movement", "data" or float
+        The rate ``fit_recordings`` fits at (``Segmenter.fit_rate``: the
+        movement's by default); ``fit`` takes the data as given.
 
     Attributes
     ----------
@@ -212,6 +216,7 @@ class ZeroVelocitySegmenter(Segmenter):
         margin_samples: int | None = None,
         max_tune: int | None = 50,
         seed: int = 0,
+        fit_rate="movement",
     ):
         self.mode = mode
         self.threshold = threshold
@@ -229,6 +234,7 @@ class ZeroVelocitySegmenter(Segmenter):
         self.margin_samples = margin_samples
         self.max_tune = max_tune
         self.seed = seed
+        self.fit_rate = fit_rate
 
     @classmethod
     def _get_test_params(cls) -> dict:

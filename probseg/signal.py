@@ -3,10 +3,12 @@
 One implementation of each: linear resampling to another sampling period,
 (smoothed) velocity and speed, the moving average and normalised speed that
 rest detection and candidate cuts read, peak picking on a per-step score, and
-segment-length statistics of labelled trajectories.
+segment-length statistics of labelled trajectories, and the sampling period at
+which a set of trajectories is represented well (:func:`movement_dt`).
 
 Every function takes ``(T, D)`` float arrays (one row per sample) or ``(T,)``
-scores and works in samples; conversions from seconds happen in the caller.
+scores and works in samples; conversions from seconds happen in the caller
+(:func:`movement_dt` takes the ``dt`` itself and answers in its unit).
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ from scipy.ndimage import gaussian_filter1d
 __all__ = [
     "median_segment_length",
     "moving_average",
+    "movement_dt",
     "normalised_speed",
     "peaks_to_boundaries",
     "resample",
@@ -204,3 +207,126 @@ def median_segment_length(boundaries: Sequence[np.ndarray], lengths: Sequence[in
     if len(seg) == 0:
         raise ValueError("median_segment_length needs at least one trajectory")
     return float(np.median(seg))
+
+
+# ------------------------------------------------------ the movement's scale
+#: :func:`movement_dt`: share of the velocity power that must lie below the
+#: frequency ``f_q`` the rate is built on
+MOVEMENT_POWER = 0.95
+#: :func:`movement_dt`: the Nyquist frequency of the chosen rate is this many
+#: times ``f_q`` (2: four samples per period of ``f_q``)
+MOVEMENT_SAFETY = 2.0
+#: :func:`movement_dt`: the median training segment (and the shortest
+#: trajectory) keeps at least this many samples at the chosen rate
+MOVEMENT_SEGMENT_SAMPLES = 40
+
+
+def movement_dt(
+    X: Sequence[np.ndarray],
+    dt: float | None = None,
+    boundaries: Sequence[np.ndarray] | None = None,
+    power: float = MOVEMENT_POWER,
+    safety: float = MOVEMENT_SAFETY,
+    segment_samples: int = MOVEMENT_SEGMENT_SAMPLES,
+) -> float:
+    """The sampling period at which trajectories are represented well.
+
+    "The scale of the movement", estimated from the data alone:
+
+    1. **Velocity spectrum.** For every trajectory and column, the first
+       difference ``v`` (the discrete velocity), its mean removed, times a
+       Hann window (so that the jump between the two ends of a non-periodic
+       ``v`` does not leak power into every frequency), and its periodogram
+       ``|rfft|^2`` over the frequencies ``k / (n dt)``.
+    2. **Normalisation.** Each column's spectrum is divided by its total
+       power, so units and amplitudes do not matter and every moving column
+       counts once; a column that does not move (constant, or a ramp of
+       constant velocity) is left out. A trajectory's spectrum is the mean of
+       its columns', weighted by its number of velocity samples when the
+       trajectories are pooled.
+    3. **Bandwidth.** ``f_q``: the lowest frequency below which the share
+       ``power`` (0.95) of the pooled velocity power lies. Velocity rather
+       than position weights the fast parts of the movement (a position
+       spectrum is dominated by the slow drift of a trajectory).
+    4. **Rate.** ``dt_move = 1 / (2 safety f_q)``: the Nyquist frequency of
+       ``dt_move`` is ``safety`` (2) times ``f_q``.
+    5. **Bounds.** Never finer than the data (``dt_move >= dt``); never so
+       coarse that the median segment of ``boundaries`` (when given) or the
+       shortest trajectory keeps fewer than ``segment_samples`` (40) samples
+       (unless the data already hold fewer).
+
+    Why not 99 % of the velocity power: measured recordings (motion capture
+    at 120 Hz, a robot's force channels) carry a broad, low tail of sensor
+    noise and jitter across the whole band that holds a few per cent of the
+    velocity power, so its 99 % point sits near the data's own Nyquist
+    frequency whatever the movement; 95 % stays on the movement. Noise that
+    carries more than 5 % of the velocity power still keeps the data's rate
+    (white noise alone does: its velocity power rises towards Nyquist), the
+    safe side.
+
+    Parameters
+    ----------
+    X : sequence of ndarray, each of shape (T_i, D)
+    dt : float, optional
+        Sampling period of ``X`` in seconds; None: samples (the answer is then
+        in samples, as with ``dt=1``).
+    boundaries : sequence of int arrays, optional
+        Interior boundaries of each trajectory (for the segment bound).
+    power : float
+        Share of the velocity power below ``f_q``, in (0, 1).
+    safety : float
+        Nyquist frequency over ``f_q`` (>= 1).
+    segment_samples : int
+        Samples the median segment keeps at least (>= 1).
+
+    Returns
+    -------
+    float
+        The period, ``>= dt`` (``dt`` itself when nothing moves, when there
+        are fewer than four samples, or when the movement fills the band).
+    """
+    step = 1.0 if dt is None else float(dt)
+    if not (np.isfinite(step) and step > 0):
+        raise ValueError(f"dt must be a positive number or None; got {dt!r}")
+    if not 0 < power < 1:
+        raise ValueError(f"power must be in (0, 1); got {power!r}")
+    if not (np.isfinite(safety) and safety >= 1):
+        raise ValueError(f"safety must be a number >= 1; got {safety!r}")
+    if int(segment_samples) != segment_samples or segment_samples < 1:
+        raise ValueError(f"segment_samples must be an integer >= 1; got {segment_samples!r}")
+    xs = [np.asarray(x, dtype=np.float64) for x in X]
+    if not xs:
+        raise ValueError("movement_dt needs at least one trajectory")
+    xs = [x[:, None] if x.ndim == 1 else x for x in xs]
+    freqs, weights = [], []
+    for x in xs:
+        if len(x) < 4:
+            continue
+        v = np.diff(x, axis=0)
+        v = (v - v.mean(axis=0)) * np.hanning(len(v))[:, None]
+        # a column moves when its velocity stands above the rounding error of
+        # its positions (a ramp's differences vary by ~1e-16 of its values)
+        moving = np.sqrt(np.mean(v**2, axis=0)) > 1e-10 * np.abs(x).max(axis=0)
+        p = np.abs(np.fft.rfft(v, axis=0)) ** 2
+        total = p.sum(axis=0)
+        moving &= total > 0
+        if not moving.any():
+            continue
+        share = (p[:, moving] / total[moving]).mean(axis=1)
+        freqs.append(np.fft.rfftfreq(len(v), d=step))
+        weights.append(share * len(v))
+    coarse = step
+    if freqs:
+        f = np.concatenate(freqs)
+        w = np.concatenate(weights)
+        order = np.argsort(f, kind="stable")
+        f, cum = f[order], np.cumsum(w[order])
+        f_q = float(f[min(len(f) - 1, int(np.searchsorted(cum, power * cum[-1])))])
+        if f_q > 0:
+            coarse = max(step, 1.0 / (2.0 * safety * f_q))
+    # bounds: the median segment and the shortest trajectory keep enough samples
+    lengths = [len(x) for x in xs]
+    limit = min(lengths) * step / segment_samples
+    if boundaries is not None:
+        limit = min(limit, median_segment_length(boundaries, lengths) * step / segment_samples)
+    return float(max(step, min(coarse, limit)))

@@ -445,3 +445,117 @@ def test_clasp_save_load_and_short_input(sets, tmp_path):
     assert all(b.size == 0 for b in seg.predict(short, dt=DT))
     # without training boundaries it falls back to claspy's own window estimate
     assert ClaSPSegmenter().fit(Xa[:2], dt=DT).window_size_ == "suss"
+
+
+# ------------------------------------- long recordings: rate, pieces, kernels
+def oversampled(X, B, factor):
+    """The trajectories sampled ``factor`` times faster (boundaries scaled)."""
+    xs = [resample(x, DT, DT / factor) for x in X]
+    return xs, [np.asarray(b) * factor for b in B]
+
+
+def test_every_baseline_has_the_fit_rate_setting():
+    for name in ("uniform", "zvc", "kernelcpd", "pelt", "clasp"):
+        cls = type(get_segmenter(name))
+        assert "fit_rate" in cls._param_names() and cls().fit_rate == "movement"
+        assert get_segmenter(name, fit_rate="data").fit_rate == "data"
+
+
+def test_fit_recordings_tunes_at_the_movement_rate(sets):
+    from probseg.recordings import Recording, RecordingSet
+
+    Xa, Ba, Xb, Bb = sets
+    fast = 5  # 500 Hz: five times finer than the movement needs
+    xa, ba = oversampled(Xa[:10], Ba[:10], fast)
+    rs = RecordingSet(
+        [
+            Recording.from_boundaries(f"r{i}", x, b)
+            for i, (x, b) in enumerate(zip(xa, ba, strict=True))
+        ],
+        DT / fast,
+    )
+    seg = ZeroVelocitySegmenter().fit_recordings(rs)
+    # the median segment (about 80 samples at 100 Hz) keeps 40 samples: 0.02 s, 50 Hz
+    assert seg.dt_ == pytest.approx(0.02)
+    xb, bb = oversampled(Xb[:10], Bb[:10], fast)
+    pred = seg.predict(xb, dt=DT / fast)
+    assert all(np.all((b > 0) & (b < len(x))) for b, x in zip(pred, xb, strict=True))
+    assert f_score(bb, pred, margin_s=0.1, dt=DT / fast).f >= 0.9
+    # opting out: the data's rate, and the same boundaries as a plain fit
+    data = ZeroVelocitySegmenter(fit_rate="data").fit_recordings(rs)
+    assert data.dt_ == pytest.approx(DT / fast)
+    plain = ZeroVelocitySegmenter().fit(xa, ba, dt=DT / fast)
+    for u, v in zip(data.predict(xb[:3]), plain.predict(xb[:3]), strict=True):
+        np.testing.assert_array_equal(u, v)
+
+
+def test_tuning_pieces_tile_at_the_boundaries():
+    lengths = [500, 3000]
+    bounds = [np.array([200]), np.array([400, 900, 1500, 2900])]
+    pieces = _tuning.tuning_pieces(lengths, bounds, 1000)
+    # 1500-2900 is longer than 1000: two chunks, the second joined by 2900-3000
+    assert pieces == [(0, 0, 500), (1, 0, 900), (1, 900, 1500), (1, 1500, 2200), (1, 2200, 3000)]
+    assert _tuning.tuning_pieces(lengths, bounds, None) == [(0, 0, 500), (1, 0, 3000)]
+    with pytest.raises(ValueError, match="max_len"):
+        _tuning.tuning_pieces(lengths, bounds, 1)
+    # tiles, at most max_len each, cut at boundaries or inside overlong segments only
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        t = int(rng.integers(50, 5000))
+        b = np.unique(rng.integers(1, t, size=int(rng.integers(0, 30))))
+        got = _tuning.tuning_pieces([t], [b], 300)
+        assert got[0][1] == 0 and got[-1][2] == t
+        assert all(p[2] == q[1] for p, q in zip(got[:-1], got[1:], strict=True))
+        assert all(0 < hi - lo <= 300 for _, lo, hi in got)
+
+
+def test_grid_search_tunes_on_pieces_of_long_trajectories():
+    # one long trajectory: its value is its index; boundaries every 100 samples
+    X = [np.arange(5000, dtype=float)[:, None]]
+    B = [np.arange(100, 5000, 100)]
+    seen = []
+
+    def predict(items, c):
+        seen.append([len(x) for x in items])
+        return [np.flatnonzero((x[:, 0] + c["shift"]) % 100 == 0) for x in items]
+
+    res = _tuning.grid_search(predict, X, B, {"shift": [1, 0]}, margin=0, max_tune=None)
+    assert res.params == {"shift": 0} and res.score == 1.0
+    assert seen[0] == [1000] * 5 and res.indices == [0] and len(res.pieces) == 5
+    # the pieces are subsampled as trajectories were
+    res = _tuning.grid_search(predict, X, B, {"shift": [0]}, margin=0, max_tune=2, seed=3)
+    assert len(res.pieces) == 2 and seen[-1] == [1000, 1000]
+    # three median segments when that is longer than PIECE_SAMPLES
+    B = [np.arange(500, 5000, 500)]
+    _tuning.grid_search(predict, X, B, {"shift": [0]}, margin=0, max_tune=None)
+    assert seen[-1] == [1500, 1500, 1500, 500]
+    # whole trajectories when asked
+    _tuning.grid_search(predict, X, B, {"shift": [0]}, margin=0, piece_samples=None)
+    assert seen[-1] == [5000]
+
+
+def test_median_gamma_is_ruptures_heuristic_on_a_bounded_sample():
+    from ruptures.costs import CostRbf
+    from scipy.spatial.distance import pdist
+
+    from baselines.changepoint import GAMMA_SAMPLES, median_gamma
+
+    f = np.random.default_rng(1).standard_normal((400, 3))
+    assert median_gamma(f) == pytest.approx(CostRbf().fit(f).gamma, rel=1e-12)
+    long = np.random.default_rng(2).standard_normal((5 * GAMMA_SAMPLES + 3, 2))
+    step = 6  # ceil(5003 / 1000)
+    assert median_gamma(long) == pytest.approx(1 / np.median(pdist(long[::step], "sqeuclidean")))
+    assert median_gamma(np.zeros((50, 2))) == 1.0
+
+
+def test_kernelcpd_chooses_its_kernel(sets):
+    Xa, Ba, Xb, Bb = sets
+    kw = {"max_tune": 5, "feature_grid": ("direction",), "penalty_grid": (0.3, 1.0, 3.0)}
+    seg = KernelCPDSegmenter(**kw).fit(Xa[:10], Ba[:10], dt=DT)
+    assert seg.kernel == "auto" and seg.kernel_ in ("linear", "rbf")
+    kernels = [row["params"]["kernel"] for row in seg.tuning_table_]
+    assert kernels == ["linear"] * 3 + ["rbf"] * 3
+    assert score(Bb, seg.predict(Xb, dt=DT)).f >= 0.9
+    assert KernelCPDSegmenter(kernel="rbf", **kw).fit(Xa[:10], Ba[:10], dt=DT).kernel_ == "rbf"
+    # without training boundaries: the linear kernel
+    assert KernelCPDSegmenter().fit(Xa[:3], dt=DT).kernel_ == "linear"

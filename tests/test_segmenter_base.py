@@ -67,7 +67,7 @@ class NeedsBoundaries(Segmenter):
         pass
 
     def _fit(self, X, boundaries, labels, dt):
-        self.seen_ = [np.asarray(b).tolist() for b in boundaries]
+        self.seen_ = [np.asarray(b).tolist() for b in boundaries or []]
         self.labels_seen_ = labels
 
     def _predict(self, X, dt):
@@ -269,6 +269,105 @@ def test_fitted_without_dt_works_in_samples():
     seg = LevelSegmenter().fit([ramp()])
     # no rate to compare with: the input is used as it is
     assert seg.predict([ramp()], dt=0.5)[0].tolist() == [100, 200, 300]
+
+
+# ------------------------------------------------- fit_recordings' rate
+class RateSpy(LevelSegmenter):
+    """A LevelSegmenter that keeps what fit saw (lengths, boundaries, labels)."""
+
+    def _fit(self, X, boundaries, labels, dt):
+        super()._fit(X, boundaries, labels, dt)
+        self.lengths_ = [len(x) for x in X]
+        self.seen_ = [np.asarray(b).tolist() for b in boundaries or []]
+        self.labels_seen_ = labels
+
+
+class DataRateSpy(RateSpy):
+    fit_rate = "data"
+
+
+def oversampled_set(dt=0.001, duration=19.9, n=3, folder_dt="same"):
+    """Recordings of a slow movement at 1 kHz: a ramp (DoF 0, t seconds) and a
+    0.5 Hz sine; boundaries every 2 s, where the ramp reaches each multiple of 2."""
+    from probseg.recordings import Recording, RecordingSet
+
+    recs = []
+    for i in range(n):
+        t = np.arange(int(round(duration / dt)) + 1) * dt
+        x = np.stack([t, np.sin(2 * np.pi * 0.5 * t + i)], axis=1)
+        b = np.arange(int(round(2 / dt)), len(t), int(round(2 / dt)))
+        labels = [f"p{k % 2}" for k in range(len(b) + 1)]
+        recs.append(Recording.from_boundaries(f"r{i}", x, b, labels))
+    return RecordingSet(recs, dt if folder_dt == "same" else folder_dt)
+
+
+def test_fit_recordings_fits_at_the_movement_rate():
+    from probseg.signal import movement_dt
+
+    rs = oversampled_set()
+    est = movement_dt([r.data for r in rs.recordings], rs.dt, [r.boundaries for r in rs.recordings])
+    # the sine asks for 0.5 s, the median segment (2 s, 40 samples) for 0.05 s
+    assert est == pytest.approx(0.05)
+    seg = RateSpy(step=2.0).fit_recordings(rs)
+    assert seg.dt_ == pytest.approx(0.05)  # a whole multiple (50) of the data's period
+    assert seg.lengths_ == [399] * 3
+    assert seg.seen_[0] == [40 * k for k in range(1, 10)]  # round(b * 0.001 / 0.05)
+    assert seg.labels_seen_[0] == rs.recordings[0].labels
+    # predicting a recording at its own rate maps the boundaries back onto its indices
+    x = rs.recordings[0].data
+    assert seg.predict([x], dt=rs.dt)[0].tolist() == rs.recordings[0].boundaries.tolist()
+    ref = RateSpy(step=2.0).fit([r.data for r in rs.recordings], dt=rs.dt)
+    assert seg.predict([x], dt=rs.dt)[0].tolist() == ref.predict([x], dt=rs.dt)[0].tolist()
+
+
+def test_fit_recordings_at_the_data_rate_when_asked():
+    rs = oversampled_set(duration=4.0, n=1)
+    # a class that opts out, an instance setting, and a period of its own
+    assert DataRateSpy(step=2.0).fit_recordings(rs).lengths_ == [4001]
+    spy = RateSpy(step=2.0)
+    spy.fit_rate = "data"
+    assert spy.fit_recordings(rs).dt_ == pytest.approx(0.001)
+    spy.fit_rate = 0.01
+    fitted = spy.fit_recordings(rs)
+    assert fitted.dt_ == pytest.approx(0.01) and fitted.lengths_ == [401]
+    spy.fit_rate = 0.0005  # finer than the data: the data's rate
+    assert spy.fit_recordings(rs).lengths_ == [4001]
+    for bad in ("fast", -1.0, True, float("nan")):
+        spy.fit_rate = bad
+        with pytest.raises(ValueError, match="fit_rate"):
+            spy.fit_recordings(rs)
+
+
+def test_fit_recordings_keeps_data_at_the_rate_of_the_movement():
+    # a movement that fills the band (white noise) is left at its rate
+    from probseg.recordings import Recording, RecordingSet
+
+    x = np.random.default_rng(0).standard_normal((2000, 2))
+    rs = RecordingSet([Recording.from_boundaries("n", x, [1000])], 0.01)
+    seg = RateSpy().fit_recordings(rs)
+    assert seg.dt_ == 0.01 and seg.lengths_ == [2000]
+
+
+def test_fit_recordings_without_dt_leaves_the_recordings_as_they_are():
+    rs = oversampled_set(duration=4.0, n=2, folder_dt=None)
+    assert rs.dt is None
+    seg = RateSpy(step=2000.0).fit_recordings(rs)
+    assert seg.dt_ is None and seg.lengths_ == [4001, 4001]
+    # an assumed dt (the benchmark's effective one) is used, the samples are kept
+    seg = RateSpy(step=2.0).fit_recordings(rs, dt=0.001)
+    assert seg.dt_ == 0.001 and seg.lengths_ == [4001, 4001]
+
+
+def test_fit_recordings_resamples_each_recording_from_its_own_rate():
+    from probseg.recordings import Recording, RecordingSet
+
+    rs = oversampled_set(n=2)
+    r = rs.recordings[1]
+    half = Recording.from_boundaries(r.name, r.data[::2], r.boundaries // 2, r.labels, dt=0.002)
+    mixed = RecordingSet([rs.recordings[0], half], 0.001)
+    seg = RateSpy(step=2.0).fit_recordings(mixed)
+    assert seg.dt_ == pytest.approx(0.05) and seg.lengths_ == [399, 399]
+    assert seg.seen_[0] == seg.seen_[1]
 
 
 # ---------------------------------------------------------------- registry

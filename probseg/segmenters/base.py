@@ -331,11 +331,24 @@ class Segmenter(abc.ABC):
         """Learn from validated float64 trajectories."""
 
     # ----------------------------------------------------------- predict
+    #: the rate :meth:`fit_recordings` fits at when it fits on the recordings
+    #: themselves (recordings with a ``dt`` only; :meth:`fit` always takes the
+    #: data as given): ``"movement"``, the scale of the movement
+    #: (:func:`probseg.signal.movement_dt` of the training recordings, rounded
+    #: down to a whole multiple ``k >= 2`` of their period, else their own);
+    #: ``"data"``, the recordings' own rate; a number, that period in seconds
+    #: (when coarser than the data's). A segmenter with a setting of the same
+    #: name (the classic detectors: ``--param fit_rate=data``) overrides it.
+    fit_rate: ClassVar[str | float] = "movement"
+
     def fit_recordings(self, recordings, indices=None, dt=None, n_stitched=None) -> Segmenter:
         """Fit on labelled recordings (a cross-validation fold's training side).
 
         The default fits on the recordings themselves (their data, boundaries
-        and labels), or, for a class with ``trains_on_stitched = True``, on
+        and labels) at the rate of ``fit_rate`` (the movement's by default:
+        the fitted ``dt_`` is then coarser than the recordings' and
+        :meth:`predict` resamples input to it), or, for a class with
+        ``trains_on_stitched = True``, on
         ``n_stitched`` (default 200) StitchMP tasks stitched from a library of
         their labelled segments (:func:`probseg.simreal.stitch_like` with the
         recordings' label sequences and durations; the class attribute
@@ -371,12 +384,40 @@ class Segmenter(abc.ABC):
                 position_columns=self.position_columns,
             )
             return self.fit(gen.X, gen.boundaries, gen.labels, dt=dt_use)
+        target = self._fit_rate_dt(recordings, list(idx))
+        if target is not None:
+            from ..recording_set import Recording, RecordingSet, resample_recordings
+
+            src = [Recording(r.name, r.data, r.segments, recordings.dt_of(r)) for r in recs]
+            recs = resample_recordings(RecordingSet(src, target)).recordings
+            dt_use = target
         return self.fit(
             [r.data for r in recs],
             [r.boundaries for r in recs],
             [r.labels for r in recs],
             dt=dt_use,
         )
+
+    def _fit_rate_dt(self, recordings, idx) -> float | None:
+        """The period :meth:`fit_recordings` resamples recordings ``idx`` to, or None."""
+        rate = getattr(self, "fit_rate", "movement")
+        number = not isinstance(rate, bool | str) and isinstance(rate, int | float)
+        if rate not in ("movement", "data") and not (number and np.isfinite(rate) and rate > 0):
+            raise ValueError(
+                f"fit_rate must be 'movement', 'data' or a period in seconds > 0; got {rate!r}"
+            )
+        dt = recordings.dt
+        if dt is None or rate == "data":
+            return None
+        if number:
+            return float(rate) if rate > dt * (1 + 1e-9) else None
+        from ..recording_set import resample_recordings
+        from ..signal import movement_dt
+
+        recs = resample_recordings(recordings, idx).recordings  # all at dt
+        est = movement_dt([r.data for r in recs], dt, [r.boundaries for r in recs])
+        k = int(np.floor(est / dt + 1e-9))
+        return k * dt if k >= 2 else None
 
     def _prepare(self, X, dt):
         self._check_fitted()
