@@ -12,9 +12,26 @@ of the sequence in the training recordings (:func:`slot_log_normals`). The
 maximum is found exactly by dynamic programming over segment ends
 (:func:`decode_sequences`), as in the Viterbi decoding of a hidden
 semi-Markov model whose state sequence is restricted to the given ones.
+
+Without a duration prior the programme takes running maxima, O(L T) for a
+sequence of ``L`` segments over ``T`` steps. With one, every (start, end)
+pair of a segment has its own score, O(L T^2) when all are tried
+(:func:`duration_step`). :func:`decode_sequences` instead runs an exact
+branch and bound: a backward pass gives an upper bound on the best
+completion of every state (segment ``j`` starting at step ``s``), with the
+duration density replaced by a staircase above it (:data:`BOUND_LEVELS`);
+a greedy path under that bound gives a lower bound on the optimum; and the
+forward programme then scores only the pairs whose states can still reach
+the lower bound (forward score plus completion bound), which on a clear
+recording is a narrow band around the best segmentation. Every pruned
+state provably lies on no segmentation scoring as much as the result, so
+scores, boundaries and the chosen sequence, ties included, are those of the
+full programme (the same floating-point sums, the same first maximum).
 """
 
 from __future__ import annotations
+
+from functools import lru_cache
 
 import numpy as np
 from scipy.special import gammaln
@@ -22,6 +39,7 @@ from scipy.special import gammaln
 from .networks import label_log_proba
 
 __all__ = [
+    "BOUND_LEVELS",
     "DECODE_BLOCK_ELEMENTS",
     "SINGLE_DURATION_SIGMA",
     "decode_outputs",
@@ -32,24 +50,36 @@ __all__ = [
     "slot_log_normals",
 ]
 
+#: nats below the peak of a segment's log duration density at which the
+#: staircase of the completion bound steps down (see :func:`decode_sequences`);
+#: more levels: a tighter bound, narrower bands, a dearer backward pass
+BOUND_LEVELS = (0.5, 1.0, 2.0, 4.0, 8.0)
 
-def decode_sequences(logp, log_pb, sequences, log_prior=None, min_len=None, log_dur=None):
+
+def decode_sequences(
+    logp, log_pb, sequences, log_prior=None, min_len=None, log_dur=None, work=None
+):
     """Best segmentation that follows one of the given label sequences.
 
     A segmentation into labels ``c_1 .. c_L`` (one of ``sequences``) scores
     the sum of ``logp[c_j, t]`` over the steps of every segment plus
-    ``log_pb`` at every interior boundary plus the sequence's ``log_prior``;
+    ``log_pb`` at every interior boundary plus the sequence's ``log_prior``
+    (and, with ``log_dur``, the log density of every segment's length);
     segments of label ``k`` are at least ``min_len[k]`` steps long. The
-    maximum over all segmentations and sequences is found exactly by a
-    dynamic programme over segment ends with running maxima, O(L T) per
-    sequence.
+    maximum over all segmentations and sequences is found exactly: without
+    a duration prior by a dynamic programme over segment ends with running
+    maxima, O(L T) per sequence; with one by the branch and bound of the
+    module docstring, whose work on a clear recording grows with ``T``
+    like the bands it keeps (plus O(L T) for the bound passes), not like
+    ``L T^2``. Ties go to the first sequence and, within it, to the
+    earliest boundaries of the last segments, as in the full programme.
 
     Parameters
     ----------
     logp : ndarray, shape (K, T)
-        Per-step log-probability of every label.
+        Per-step log-probability of every label (at most 0).
     log_pb : ndarray, shape (T,)
-        Log-probability of a boundary at every step.
+        Log-probability of a boundary at every step (at most 0).
     sequences : list of list of int
         Allowed label sequences (indices into ``logp``'s rows).
     log_prior : sequence of float, optional
@@ -61,8 +91,12 @@ def decode_sequences(logp, log_pb, sequences, log_prior=None, min_len=None, log_
         or ``(mu, sigma, dof)`` per segment, the distribution of the log of
         that segment's length in steps (normal, or Student t with ``dof``
         degrees of freedom), whose log density over the length is added to
-        the score. A sequence with a prior is solved by the exact O(L T^2)
-        programme over segment starts and ends.
+        the score (:func:`log_duration_density`).
+    work : dict, optional
+        Filled with counts of the work done: ``pairs`` (segment start and
+        end pairs scored), ``rows`` (segment ends whose bound was read),
+        ``bound_entries`` (states of the backward bound passes) and
+        ``skipped`` (sequences whose bound ruled them out unscored).
 
     Returns
     -------
@@ -77,38 +111,71 @@ def decode_sequences(logp, log_pb, sequences, log_prior=None, min_len=None, log_
     np.cumsum(logp, axis=1, out=cum[:, 1:])
     mins = np.ones(k, dtype=np.int64) if min_len is None else np.maximum(1, min_len)
     prior = np.zeros(len(sequences)) if log_prior is None else np.asarray(log_prior, float)
-    pos = np.arange(t + 1)
     bonus = np.concatenate([log_pb, [-np.inf]])  # a boundary at T is not interior
-    best = (-np.inf, np.zeros(0, dtype=np.int64), -1)
+    work = {} if work is None else work
+    for key in ("pairs", "rows", "bound_entries", "skipped"):
+        work.setdefault(key, 0)
+    fin_b = np.abs(log_pb[np.isfinite(log_pb)])
+    scale = 1.0 + float(np.abs(cum).max()) + (float(fin_b.max()) if len(fin_b) else 0.0)
+    found: dict[int, tuple[float, np.ndarray]] = {}
+    bounded = []
     for q, seq in enumerate(sequences):
         if int(mins[list(seq)].sum()) > t:
             continue
-        a = np.full(t + 1, -np.inf)
-        a[0] = 0.0
-        back = []
         durs = None if log_dur is None else log_dur[q]
-        for j, c in enumerate(seq):
-            g = a - cum[c] + (bonus if j > 0 else 0.0)
-            if j == 0:
-                g[1:] = -np.inf  # the first segment starts at 0
-            if durs is not None:
-                a, arg = duration_step(g, cum[c], int(mins[c]), durs[j])
-                back.append(arg)
-                continue
-            m = np.maximum.accumulate(g)
-            arg = np.maximum.accumulate(np.where(g >= m, pos, 0))
-            new = np.full(t + 1, -np.inf)
-            w = int(mins[c])
-            new[w:] = cum[c][w:] + m[: t + 1 - w]
-            back.append(np.concatenate([np.zeros(w, dtype=np.int64), arg[: t + 1 - w]]))
-            a = new
-        score = a[t] + prior[q]
-        if score > best[0]:
-            ends = [t]
-            for j in range(len(seq) - 1, 0, -1):
-                ends.append(int(back[j][ends[-1]]))
-            best = (score, np.asarray(ends[:0:-1], dtype=np.int64), q)
-    return best[1], best[2]
+        if durs is None:
+            a_t, ends = _running_max_programme(cum, bonus, mins, seq, t)
+            found[q] = (a_t + prior[q], ends)
+            continue
+        shapes = _slot_shapes(_params_key(durs), tuple(int(mins[c]) for c in seq))
+        tol = 1e-9 * (len(seq) + 1) * (scale + float(np.abs(shapes.peak).sum()))
+        top = _completion_bounds(cum, bonus, seq, shapes, t, work, stair=False)[0][0]
+        bounded.append((top + prior[q], q, durs, shapes, tol))
+    best = max((s_ for s_, _ in found.values()), default=-np.inf)
+    # the most promising sequences first: their scores rule out others unscored
+    for top, q, durs, shapes, tol in sorted(bounded, key=lambda r: -r[0]):
+        seq = sequences[q]
+        if not top + tol >= best:
+            work["skipped"] += 1
+            continue
+        h, suf = _completion_bounds(cum, bonus, seq, shapes, t, work, stair=True)
+        lower = _greedy_path(cum, bonus, seq, durs, shapes, h, t) + prior[q]
+        theta = max(best, lower - tol)
+        a_t, ends = _banded_programme(
+            cum, bonus, seq, durs, shapes, h, suf, t, theta - prior[q] - tol, work
+        )
+        score = a_t + prior[q]
+        if score >= theta and np.isfinite(score):
+            found[q] = (score, ends)
+            best = max(best, score)
+    choice = (-np.inf, np.zeros(0, dtype=np.int64), -1)
+    for q in sorted(found):  # the first of the best, as the full programme picks
+        if found[q][0] > choice[0]:
+            choice = (found[q][0], found[q][1], q)
+    return choice[1], choice[2]
+
+
+def _running_max_programme(cum, bonus, mins, seq, t):
+    """Score at ``T`` and interior boundaries of the programme without a duration prior."""
+    pos = np.arange(t + 1)
+    a = np.full(t + 1, -np.inf)
+    a[0] = 0.0
+    back = []
+    for j, c in enumerate(seq):
+        g = a - cum[c] + (bonus if j > 0 else 0.0)
+        if j == 0:
+            g[1:] = -np.inf  # the first segment starts at 0
+        m = np.maximum.accumulate(g)
+        arg = np.maximum.accumulate(np.where(g >= m, pos, 0))
+        new = np.full(t + 1, -np.inf)
+        w = int(mins[c])
+        new[w:] = cum[c][w:] + m[: t + 1 - w]
+        back.append(np.concatenate([np.zeros(w, dtype=np.int64), arg[: t + 1 - w]]))
+        a = new
+    ends = [t]
+    for j in range(len(seq) - 1, 0, -1):
+        ends.append(int(back[j][ends[-1]]))
+    return a[t], np.asarray(ends[:0:-1], dtype=np.int64)
 
 
 def log_duration_density(ld: np.ndarray, params) -> np.ndarray:
@@ -133,13 +200,15 @@ DECODE_BLOCK_ELEMENTS = 1 << 22
 
 
 def duration_step(g, cum_c, w, params):
-    """One segment of the duration-prior programme: best start for every end.
+    """One segment of the duration-prior programme over every start and end (dense).
 
     ``new[e] = cum_c[e] + max_s (g[s] + dens(e - s))`` over ``e - s >= w``,
     with ``dens`` of :func:`log_duration_density` (``params``). The score of
     a start depends on ``e - s`` only, so a row of ends is a window of one
     reversed table of the density over lags (a strided view, no index
     arrays); rows are taken in blocks of :data:`DECODE_BLOCK_ELEMENTS`.
+    O(T^2): :func:`decode_sequences` scores only the band its bounds keep
+    (``_banded_programme``), the same maxima over fewer pairs.
     """
     n = len(g)
     lags = np.arange(-(n - 1), n)
@@ -159,6 +228,315 @@ def duration_step(g, cum_c, w, params):
         fin = np.isfinite(best)
         new[e0:e1] = np.where(fin, cum_c[e0:e1] + best, -np.inf)
         arg[e0:e1] = np.where(fin, a, 0)
+    return new, arg
+
+
+# ------------------------------------------------------- branch and bound
+class _Shapes:
+    """Per segment of a sequence: its shortest length, density peak and level windows.
+
+    ``w`` is the shortest length; ``peak`` (slightly above) bounds the log
+    duration density over lengths ``d >= w``; ``mode`` is the length of its
+    interior maximum (0 when it has none); ``lo[:, i]`` and ``hi[:, i]``
+    bound every length whose density is at least ``peak - BOUND_LEVELS[i]``.
+    In ``log d`` the density decreases, then increases up to the mode, then
+    decreases (a normal: no first part), so its maximum over an interval of
+    lengths is at an end or at the mode, and every level set lies within
+    one interval.
+    """
+
+    def __init__(self, w, peak, mode, lo, hi):
+        self.w, self.peak, self.mode, self.lo, self.hi = w, peak, mode, lo, hi
+
+
+def _params_key(durs) -> tuple:
+    """The duration parameters of a sequence as a hashable key (dof inf: normal)."""
+    key = []
+    for p in durs:
+        nu = p[2] if len(p) > 2 and p[2] is not None else np.inf
+        key.append((float(p[0]), float(p[1]), float(nu) if np.isfinite(nu) else np.inf))
+    return tuple(key)
+
+
+def _density_arrays(u, mu, sigma, nu):
+    """:func:`log_duration_density` at ``u = log d`` for arrays of parameters."""
+    z = (u - mu) / sigma
+    is_t = np.isfinite(nu)
+    v = np.where(is_t, nu, 1.0)
+    c = gammaln(0.5 * (v + 1)) - gammaln(0.5 * v) - 0.5 * np.log(v * np.pi)
+    dens_t = c - 0.5 * (v + 1) * np.log1p(z**2 / v) - u - np.log(sigma)
+    dens_n = -0.5 * z**2 - u - np.log(sigma) - 0.5 * np.log(2 * np.pi)
+    return np.where(is_t, dens_t, dens_n)
+
+
+def _bisect(ok, a, b, last: bool, steps: int = 60):
+    """Where the predicate ``ok`` flips on ``[a, b]``, elementwise: its last true
+    point (true at ``a``, false at ``b``) or its first (false at ``a``, true at ``b``)."""
+    for _ in range(steps):
+        mid = 0.5 * (a + b)
+        yes = ok(mid)
+        if last:
+            a, b = np.where(yes, mid, a), np.where(yes, b, mid)
+        else:
+            a, b = np.where(yes, a, mid), np.where(yes, mid, b)
+    return a if last else b
+
+
+@lru_cache(maxsize=256)
+def _slot_shapes(key: tuple, ws: tuple) -> _Shapes:
+    """:class:`_Shapes` of the segments of a sequence (``key``: :func:`_params_key`)."""
+    par = np.asarray(key, dtype=np.float64).reshape(-1, 3)
+    mu, sigma, nu = par[:, :1], par[:, 1:2], par[:, 2:]
+    lw = np.log(np.asarray(ws, dtype=np.float64))[:, None]
+
+    def dens(u):
+        return _density_arrays(u, mu, sigma, nu)
+
+    # critical points in u = log d: sigma z^2 + (nu + 1) z + sigma nu = 0 for the t;
+    # the normal has its maximum at z = -sigma and no minimum
+    is_t = np.isfinite(nu)
+    v = np.where(is_t, nu, 1.0)
+    disc = (v + 1) ** 2 - 4 * sigma**2 * v
+    root = np.sqrt(np.maximum(disc, 0.0))
+    has_top = ~is_t | (disc >= 0)
+    u_top = np.where(
+        has_top, mu + sigma * np.where(is_t, (root - v - 1) / (2 * sigma), -sigma), -np.inf
+    )
+    u_low = np.where(has_top & is_t, mu - (root + v + 1) / 2, -np.inf)
+    inside = u_top >= lw
+    u_r = np.where(inside, u_top, lw)  # the density falls from here on
+    f_w, f_r = dens(lw), dens(u_r)
+    peak = np.maximum(f_w, f_r)
+    peak = peak + 1e-9 * (1.0 + np.abs(peak))
+    levels = peak - np.asarray(BOUND_LEVELS)[None, :] - 1e-9 * (1.0 + np.abs(peak))
+    shape = levels.shape
+
+    def above(u):
+        return dens(u) >= levels
+
+    # right end of a level window: past the mode, where the density falls at
+    # least like -u far out; or, when only lengths near w reach the level,
+    # before the minimum
+    span = np.full(shape, 2.0)
+    for _ in range(64):
+        low_enough = ~above(u_r + span)
+        if low_enough.all():
+            break
+        span = np.where(low_enough, span, 2 * span)
+    right = np.broadcast_to(f_r >= levels, shape)
+    before_min = np.maximum(np.where(np.isfinite(u_low), u_low, lw), lw)
+    a = np.where(right, u_r, lw)
+    b = np.where(right, u_r + span, before_min)
+    hi_u = np.where(b > a, _bisect(above, a + 0 * b, b + 0 * a, last=True), a)
+    # left end: w itself, or on the rise from the minimum to the mode
+    a = np.broadcast_to(before_min, shape)
+    lo_u = _bisect(above, a + 0.0, np.maximum(u_r, a) + 0.0, last=False)
+    lo_u = np.where(f_w >= levels, lw, lo_u)
+    w_col = np.asarray(ws, dtype=np.int64)[:, None]
+    lo = np.maximum(w_col, np.floor(np.exp(np.minimum(lo_u, 40.0))).astype(np.int64) - 1)
+    hi = np.maximum(np.ceil(np.exp(np.minimum(hi_u, 40.0))).astype(np.int64) + 1, lo)
+    mode = np.where(inside, np.exp(np.minimum(u_top, 40.0)), 0.0)[:, 0]
+    return _Shapes(np.asarray(ws, dtype=np.int64), peak[:, 0], mode, lo, hi)
+
+
+def _completion_bounds(cum, bonus, seq, shapes, t, work, stair: bool):
+    """Upper bounds ``h[j][s]`` on the best completion from segment ``j`` starting at ``s``.
+
+    The programme run backwards with every segment's log duration density
+    replaced by a function above it: its peak (``stair=False``; only
+    ``h[0]`` is returned), or a staircase that steps down by
+    :data:`BOUND_LEVELS` outside their level windows (window maxima from a
+    table of maxima over doubling spans). With the staircase also the suffix
+    maxima ``suf[j]`` of ``cum[c_j] + h[j + 1]`` over segment ends, which
+    bound the ends beyond the widest window.
+    """
+    n = t + 1
+    h = np.full(n, -np.inf)
+    h[t] = 0.0
+    hs, sufs = [h], []
+    tail = BOUND_LEVELS[-1] if stair else 0.0
+    for j in range(len(seq) - 1, -1, -1):
+        c, w = seq[j], int(shapes.w[j])
+        v = cum[c] + h
+        suf = np.maximum.accumulate(v[::-1])[::-1]
+        best = np.full(n, -np.inf)
+        if w < n:
+            best[: n - w] = suf[w:] + (shapes.peak[j] - tail)
+        if stair:
+            _staircase_maxima(best, v, shapes, j, t)
+            sufs.append(suf)
+        h = (bonus if j > 0 else 0.0) - cum[c] + best
+        work["bound_entries"] += n
+        hs.append(h)
+    if not stair:
+        return h, None
+    return hs[::-1], sufs[::-1]
+
+
+def _staircase_maxima(best, v, shapes, j, t):
+    """``best[s] = max(best[s], max of v[s + d] over window i + its step)`` for every level."""
+    n = t + 1
+    lo, hi = shapes.lo[j], np.minimum(shapes.hi[j], t)
+    spans = [np.concatenate([v, np.full(int(hi.max()) + 2, -np.inf)])]
+    width = int((hi - lo).max()) + 1
+    step = 1
+    while 2 * step <= width:  # spans[k][x] = max of v[x : x + 2**k]
+        prev = spans[-1]
+        spans.append(np.maximum(prev[:-step], prev[step:]))
+        step *= 2
+    for i in range(len(BOUND_LEVELS)):
+        a, b = int(lo[i]), int(hi[i])
+        if a > b:
+            continue
+        k = int(np.log2(b - a + 1))
+        span, b2 = spans[k], b - (1 << k) + 1
+        top = np.maximum(span[a : a + n], span[b2 : b2 + n])
+        top += shapes.peak[j] - (BOUND_LEVELS[i - 1] if i else 0.0)
+        np.maximum(best, top, out=best)
+
+
+def _greedy_path(cum, bonus, seq, durs, shapes, h, t) -> float:
+    """Score of one segmentation whose ends are chosen one by one under the bound ``h``
+    (within each segment's widest level window): a lower bound on the optimum."""
+    s, total = 0, 0.0
+    for j, c in enumerate(seq):
+        w = int(shapes.w[j])
+        if j == len(seq) - 1:
+            if t - s < w:
+                return -np.inf
+            e = t
+        else:
+            top = min(t - 1, s + int(shapes.hi[j, -1]))
+            if top < s + w:
+                return -np.inf
+            dens = log_duration_density(
+                np.log(np.arange(w, top - s + 1, dtype=np.float64)), durs[j]
+            )
+            tot = cum[c][s + w : top + 1] + h[j + 1][s + w : top + 1] + dens
+            i = int(np.argmax(tot))
+            if not np.isfinite(tot[i]):
+                return -np.inf
+            e = s + w + i
+        d = log_duration_density(np.log(np.float64(e - s)), durs[j])
+        total += cum[c][e] - cum[c][s] + float(d) + (bonus[s] if j > 0 else 0.0)
+        s = e
+    return total
+
+
+def _lag_table(params, w, lag0, lag1):
+    """:func:`log_duration_density` over the lengths ``lag0 .. lag1``; -inf below ``max(1, w)``."""
+    tab = np.full(lag1 - lag0 + 1, -np.inf)
+    first = max(1, w, lag0)
+    if first <= lag1:
+        lags = np.arange(first, lag1 + 1, dtype=np.float64)
+        tab[first - lag0 :] = log_duration_density(np.log(lags), params)
+    return tab
+
+
+def _banded_programme(cum, bonus, seq, durs, shapes, h, suf, t, thr, work):
+    """The duration-prior programme over the states that can still reach ``thr``.
+
+    A state (segment ``j`` starting at ``s``) is kept while its forward score
+    plus its completion bound ``h[j][s]`` is at least ``thr``; the ends of a
+    segment scored are those whose bound (the best kept start, the density's
+    maximum over their lags and ``h``) reaches it. Every segmentation
+    scoring at least ``thr`` keeps all its states, so when the result does,
+    it is the full programme's. Returns the score at ``T`` and the interior
+    boundaries, or ``(-inf, None)``.
+    """
+    s0 = s1 = 0
+    a = np.zeros(1)
+    backs = []
+    a_t = -np.inf
+    for j, c in enumerate(seq):
+        w, cc, par = int(shapes.w[j]), cum[c], durs[j]
+        g = a - cc[s0 : s1 + 1] + (bonus[s0 : s1 + 1] if j > 0 else 0.0)
+        top = g.max()
+        if not np.isfinite(top):
+            return -np.inf, None
+        if j == len(seq) - 1:
+            if t - s0 < w:
+                return -np.inf, None
+            r0 = r1 = t
+            tab = _lag_table(par, w, t - s1, t - s0)
+        else:
+            ends = _candidate_ends(cc, h[j + 1], suf[j], shapes, j, par, s0, s1, top, t, thr, work)
+            if ends is None:
+                return -np.inf, None
+            r0, r1, full = ends
+            tab = full[max(0, r0 - s1) : r1 - s0 + 1]
+            if r0 < s1:
+                tab = np.concatenate([np.full(s1 - r0, -np.inf), tab])
+        new, arg = _block_maxima(g, cc, s0, r0, r1, tab, work)
+        backs.append((r0, arg))
+        if j == len(seq) - 1:
+            a_t = new[0]
+            break
+        keep = new + h[j + 1][r0 : r1 + 1] >= thr
+        idx = np.flatnonzero(keep)
+        if len(idx) == 0:
+            return -np.inf, None
+        k0, k1 = int(idx[0]), int(idx[-1])
+        a = np.where(keep[k0 : k1 + 1], new[k0 : k1 + 1], -np.inf)
+        s0, s1 = r0 + k0, r0 + k1
+    if not np.isfinite(a_t):
+        return -np.inf, None
+    ends = [t]
+    for j in range(len(seq) - 1, 0, -1):
+        r0, arg = backs[j]
+        ends.append(int(arg[ends[-1] - r0]))
+    return a_t, np.asarray(ends[:0:-1], dtype=np.int64)
+
+
+def _candidate_ends(cc, h_next, suf, shapes, j, par, s0, s1, top, t, thr, work):
+    """The ends ``r0 .. r1`` of segment ``j`` worth scoring from the kept starts
+    ``s0 .. s1`` (best start score ``top``), and the density over lags ``0 .. r1 - s0``
+    (None when no end is)."""
+    w = int(shapes.w[j])
+    lo, r1 = s0 + w, t - 1
+    far = s1 + int(shapes.hi[j, -1]) + 1  # from here on every lag is past the widest window
+    if far < t:
+        # there the bound, top + peak - widest step + suf[e], falls with e
+        below = suf[far:t] < thr - top - (shapes.peak[j] - BOUND_LEVELS[-1])
+        i = int(np.argmax(below))
+        if below[i]:
+            r1 = far + i - 1
+    if r1 < lo:
+        return None
+    full = _lag_table(par, w, 0, r1 - s0)
+    # the density's maximum over the lags e - s1 .. e - s0 (at least w) of every end e
+    n_rows, k = r1 - lo + 1, min(r1 - lo + 1, s1 - s0)
+    dens_hi = full[w : r1 - s0 + 1]
+    dens_lo = np.concatenate([np.full(k, full[w]), full[w : w + n_rows - k]])
+    e = np.arange(lo, r1 + 1)
+    mode_in = (np.maximum(e - s1, w) <= shapes.mode[j]) & (shapes.mode[j] <= e - s0)
+    dens = np.where(mode_in, shapes.peak[j], np.maximum(dens_lo, dens_hi))
+    work["rows"] += n_rows
+    idx = np.flatnonzero(cc[lo : r1 + 1] + h_next[lo : r1 + 1] + top + dens >= thr)
+    if len(idx) == 0:
+        return None
+    return lo + int(idx[0]), lo + int(idx[-1]), full
+
+
+def _block_maxima(g, cc, s0, r0, r1, tab, work):
+    """``new[e] = cc[e] + max_s (g[s] + dens(e - s))`` and the first best ``s`` for the
+    ends ``r0 .. r1`` and starts ``s0 .. s0 + len(g) - 1``; ``tab`` holds ``dens``
+    over the lags ``r0 - s_last .. r1 - s0``. As in :func:`duration_step`, the rows
+    are windows of the reversed table, in blocks of :data:`DECODE_BLOCK_ELEMENTS`."""
+    ncol, nrow = len(g), r1 - r0 + 1
+    win = np.lib.stride_tricks.sliding_window_view(tab[::-1], ncol)  # row r1 - e
+    new = np.full(nrow, -np.inf)
+    arg = np.zeros(nrow, dtype=np.int64)
+    rows = max(1, DECODE_BLOCK_ELEMENTS // ncol)
+    for e0 in range(r0, r1 + 1, rows):
+        e1 = min(r1 + 1, e0 + rows)
+        m = win[r1 - e1 + 1 : r1 - e0 + 1][::-1] + g[None, :]
+        i = np.argmax(m, axis=1)
+        best = m[np.arange(e1 - e0), i]
+        fin = np.isfinite(best)
+        new[e0 - r0 : e1 - r0] = np.where(fin, cc[e0:e1] + best, -np.inf)
+        arg[e0 - r0 : e1 - r0] = np.where(fin, s0 + i, 0)
+    work["pairs"] += nrow * ncol
     return new, arg
 
 
