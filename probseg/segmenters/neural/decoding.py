@@ -53,7 +53,7 @@ __all__ = [
 #: nats below the peak of a segment's log duration density at which the
 #: staircase of the completion bound steps down (see :func:`decode_sequences`);
 #: more levels: a tighter bound, narrower bands, a dearer backward pass
-BOUND_LEVELS = (0.5, 1.0, 2.0, 4.0, 8.0)
+BOUND_LEVELS = (0.5, 1.0, 2.0, 4.0)
 
 
 def decode_sequences(
@@ -115,10 +115,8 @@ def decode_sequences(
     work = {} if work is None else work
     for key in ("pairs", "rows", "bound_entries", "skipped"):
         work.setdefault(key, 0)
-    fin_b = np.abs(log_pb[np.isfinite(log_pb)])
-    scale = 1.0 + float(np.abs(cum).max()) + (float(fin_b.max()) if len(fin_b) else 0.0)
     found: dict[int, tuple[float, np.ndarray]] = {}
-    bounded = []
+    pending = []
     for q, seq in enumerate(sequences):
         if int(mins[list(seq)].sum()) > t:
             continue
@@ -126,28 +124,14 @@ def decode_sequences(
         if durs is None:
             a_t, ends = _running_max_programme(cum, bonus, mins, seq, t)
             found[q] = (a_t + prior[q], ends)
-            continue
-        shapes = _slot_shapes(_params_key(durs), tuple(int(mins[c]) for c in seq))
-        tol = 1e-9 * (len(seq) + 1) * (scale + float(np.abs(shapes.peak).sum()))
-        top = _completion_bounds(cum, bonus, seq, shapes, t, work, stair=False)[0][0]
-        bounded.append((top + prior[q], q, durs, shapes, tol))
-    best = max((s_ for s_, _ in found.values()), default=-np.inf)
-    # the most promising sequences first: their scores rule out others unscored
-    for top, q, durs, shapes, tol in sorted(bounded, key=lambda r: -r[0]):
-        seq = sequences[q]
-        if not top + tol >= best:
-            work["skipped"] += 1
-            continue
-        h, suf = _completion_bounds(cum, bonus, seq, shapes, t, work, stair=True)
-        lower = _greedy_path(cum, bonus, seq, durs, shapes, h, t) + prior[q]
-        theta = max(best, lower - tol)
-        a_t, ends = _banded_programme(
-            cum, bonus, seq, durs, shapes, h, suf, t, theta - prior[q] - tol, work
-        )
-        score = a_t + prior[q]
-        if score >= theta and np.isfinite(score):
-            found[q] = (score, ends)
-            best = max(best, score)
+        else:
+            pending.append(q)
+    if pending:
+        steps = tuple(float(x) for x in BOUND_LEVELS)
+        if not steps or steps[0] <= 0 or bool(np.any(np.diff(steps) <= 0)):
+            raise ValueError(f"BOUND_LEVELS must increase from above 0; got {BOUND_LEVELS!r}")
+        pb = _Problem(cum, bonus, work)
+        _bound_and_branch(pb, sequences, log_dur, mins, prior, pending, found, steps)
     choice = (-np.inf, np.zeros(0, dtype=np.int64), -1)
     for q in sorted(found):  # the first of the best, as the full programme picks
         if found[q][0] > choice[0]:
@@ -232,21 +216,85 @@ def duration_step(g, cum_c, w, params):
 
 
 # ------------------------------------------------------- branch and bound
+class _Problem:
+    """The arrays every sequence's programme reads; the backward passes work on
+    time-reversed copies (index ``t - s``), where suffix maxima are running maxima."""
+
+    def __init__(self, cum, bonus, work):
+        self.cum, self.bonus, self.work = cum, bonus, work
+        self.t = cum.shape[1] - 1
+        self.cum_r = np.ascontiguousarray(cum[:, ::-1])
+        self.bonus_r = np.ascontiguousarray(bonus[::-1])
+        fin = np.abs(bonus[np.isfinite(bonus)])
+        self.scale = 1.0 + float(np.abs(cum).max()) + (float(fin.max()) if len(fin) else 0.0)
+
+
+def _bound_and_branch(pb, sequences, log_dur, mins, prior, pending, found, steps):
+    """Exact scores of the sequences ``pending`` (with a duration prior) into ``found``.
+
+    The sequence whose median length is nearest ``T`` first; every later one
+    is first bounded without its duration prior and skipped when even that
+    stays below the best score so far. A sequence that cannot reach the
+    best is left out of ``found``.
+    """
+    best = max((s_ for s_, _ in found.values()), default=-np.inf)
+    t = pb.t
+
+    def misfit(q):
+        return abs(np.log(t) - np.log(np.exp([d[0] for d in log_dur[q]]).sum()))
+
+    for q in sorted(pending, key=misfit):
+        seq, durs = sequences[q], log_dur[q]
+        ws = tuple(int(mins[c]) for c in seq)
+        shapes = _slot_shapes(_params_key(durs), ws, steps)
+        tol = 1e-9 * (len(seq) + 1) * (pb.scale + float(np.abs(shapes.peak).sum()))
+        if best > -np.inf:
+            top = _completion_bounds(pb, seq, shapes, stair=False)[0][t] + prior[q]
+            if not top + tol >= best:
+                pb.work["skipped"] += 1
+                continue
+        h, suf = _completion_bounds(pb, seq, shapes, stair=True)
+        lower = _greedy_path(pb, seq, shapes, h) + prior[q]
+        theta = max(best, lower - tol)
+        a_t, ends = _banded_programme(pb, seq, shapes, h, suf, theta - prior[q] - tol)
+        score = a_t + prior[q]
+        if score >= theta and np.isfinite(score):
+            found[q] = (score, ends)
+            best = max(best, score)
+
+
 class _Shapes:
     """Per segment of a sequence: its shortest length, density peak and level windows.
 
     ``w`` is the shortest length; ``peak`` (slightly above) bounds the log
     duration density over lengths ``d >= w``; ``mode`` is the length of its
     interior maximum (0 when it has none); ``lo[:, i]`` and ``hi[:, i]``
-    bound every length whose density is at least ``peak - BOUND_LEVELS[i]``.
+    bound every length whose density is at least ``peak - steps[i]`` (the
+    :data:`BOUND_LEVELS` they were made for).
     In ``log d`` the density decreases, then increases up to the mode, then
     decreases (a normal: no first part), so its maximum over an interval of
     lengths is at an end or at the mode, and every level set lies within
-    one interval.
+    one interval. :meth:`table` keeps the density over lengths.
     """
 
-    def __init__(self, w, peak, mode, lo, hi):
-        self.w, self.peak, self.mode, self.lo, self.hi = w, peak, mode, lo, hi
+    def __init__(self, key, steps, w, peak, mode, lo, hi):
+        self.key, self.steps, self.w, self.peak = key, steps, w, peak
+        self.mode, self.lo, self.hi = mode, lo, hi
+        self._tables: dict[int, np.ndarray] = {}
+
+    def table(self, j: int, n: int) -> np.ndarray:
+        """:func:`log_duration_density` of segment ``j`` over the lengths ``0 .. n - 1``
+        (-inf below ``max(1, w)``), computed once for the longest asked for."""
+        tab = self._tables.get(j)
+        if tab is None or len(tab) < n:
+            size = max(n, 2 * len(tab) if tab is not None else 0)
+            first = max(1, int(self.w[j]))
+            tab = np.full(size, -np.inf)
+            if first < size:
+                lags = np.arange(first, size, dtype=np.float64)
+                tab[first:] = log_duration_density(np.log(lags), self.key[j])
+            self._tables[j] = tab
+        return tab[:n]
 
 
 def _params_key(durs) -> tuple:
@@ -258,18 +306,7 @@ def _params_key(durs) -> tuple:
     return tuple(key)
 
 
-def _density_arrays(u, mu, sigma, nu):
-    """:func:`log_duration_density` at ``u = log d`` for arrays of parameters."""
-    z = (u - mu) / sigma
-    is_t = np.isfinite(nu)
-    v = np.where(is_t, nu, 1.0)
-    c = gammaln(0.5 * (v + 1)) - gammaln(0.5 * v) - 0.5 * np.log(v * np.pi)
-    dens_t = c - 0.5 * (v + 1) * np.log1p(z**2 / v) - u - np.log(sigma)
-    dens_n = -0.5 * z**2 - u - np.log(sigma) - 0.5 * np.log(2 * np.pi)
-    return np.where(is_t, dens_t, dens_n)
-
-
-def _bisect(ok, a, b, last: bool, steps: int = 60):
+def _bisect(ok, a, b, last: bool, steps: int = 48):
     """Where the predicate ``ok`` flips on ``[a, b]``, elementwise: its last true
     point (true at ``a``, false at ``b``) or its first (false at ``a``, true at ``b``)."""
     for _ in range(steps):
@@ -283,32 +320,37 @@ def _bisect(ok, a, b, last: bool, steps: int = 60):
 
 
 @lru_cache(maxsize=256)
-def _slot_shapes(key: tuple, ws: tuple) -> _Shapes:
-    """:class:`_Shapes` of the segments of a sequence (``key``: :func:`_params_key`)."""
+def _slot_shapes(key: tuple, ws: tuple, steps: tuple) -> _Shapes:
+    """:class:`_Shapes` of the segments of a sequence (``key``: :func:`_params_key`;
+    ``ws`` their shortest lengths, ``steps`` the levels)."""
     par = np.asarray(key, dtype=np.float64).reshape(-1, 3)
     mu, sigma, nu = par[:, :1], par[:, 1:2], par[:, 2:]
     lw = np.log(np.asarray(ws, dtype=np.float64))[:, None]
-
-    def dens(u):
-        return _density_arrays(u, mu, sigma, nu)
-
-    # critical points in u = log d: sigma z^2 + (nu + 1) z + sigma nu = 0 for the t;
-    # the normal has its maximum at z = -sigma and no minimum
     is_t = np.isfinite(nu)
     v = np.where(is_t, nu, 1.0)
+    const = np.where(
+        is_t,
+        gammaln(0.5 * (v + 1)) - gammaln(0.5 * v) - 0.5 * np.log(v * np.pi),
+        -0.5 * np.log(2 * np.pi),
+    ) - np.log(sigma)
+
+    def dens(u):  # log_duration_density at u = log d, every segment's parameters
+        z2 = ((u - mu) / sigma) ** 2
+        return const - u - np.where(is_t, 0.5 * (v + 1) * np.log1p(z2 / v), 0.5 * z2)
+
+    # critical points in u: sigma z^2 + (nu + 1) z + sigma nu = 0 for the t; the
+    # normal has its maximum at z = -sigma and no minimum
     disc = (v + 1) ** 2 - 4 * sigma**2 * v
     root = np.sqrt(np.maximum(disc, 0.0))
     has_top = ~is_t | (disc >= 0)
-    u_top = np.where(
-        has_top, mu + sigma * np.where(is_t, (root - v - 1) / (2 * sigma), -sigma), -np.inf
-    )
+    u_top = np.where(has_top, mu + np.where(is_t, (root - v - 1) / 2, -(sigma**2)), -np.inf)
     u_low = np.where(has_top & is_t, mu - (root + v + 1) / 2, -np.inf)
     inside = u_top >= lw
     u_r = np.where(inside, u_top, lw)  # the density falls from here on
     f_w, f_r = dens(lw), dens(u_r)
     peak = np.maximum(f_w, f_r)
     peak = peak + 1e-9 * (1.0 + np.abs(peak))
-    levels = peak - np.asarray(BOUND_LEVELS)[None, :] - 1e-9 * (1.0 + np.abs(peak))
+    levels = peak - np.asarray(steps)[None, :] - 1e-9 * (1.0 + np.abs(peak))
     shape = levels.shape
 
     def above(u):
@@ -327,77 +369,99 @@ def _slot_shapes(key: tuple, ws: tuple) -> _Shapes:
     before_min = np.maximum(np.where(np.isfinite(u_low), u_low, lw), lw)
     a = np.where(right, u_r, lw)
     b = np.where(right, u_r + span, before_min)
-    hi_u = np.where(b > a, _bisect(above, a + 0 * b, b + 0 * a, last=True), a)
+    hi_u = np.where(b > a, _bisect(above, a, b, last=True), a)
     # left end: w itself, or on the rise from the minimum to the mode
     a = np.broadcast_to(before_min, shape)
-    lo_u = _bisect(above, a + 0.0, np.maximum(u_r, a) + 0.0, last=False)
+    lo_u = _bisect(above, a, np.maximum(u_r, a), last=False)
     lo_u = np.where(f_w >= levels, lw, lo_u)
     w_col = np.asarray(ws, dtype=np.int64)[:, None]
     lo = np.maximum(w_col, np.floor(np.exp(np.minimum(lo_u, 40.0))).astype(np.int64) - 1)
     hi = np.maximum(np.ceil(np.exp(np.minimum(hi_u, 40.0))).astype(np.int64) + 1, lo)
     mode = np.where(inside, np.exp(np.minimum(u_top, 40.0)), 0.0)[:, 0]
-    return _Shapes(np.asarray(ws, dtype=np.int64), peak[:, 0], mode, lo, hi)
+    return _Shapes(key, steps, np.asarray(ws, dtype=np.int64), peak[:, 0], mode, lo, hi)
 
 
-def _completion_bounds(cum, bonus, seq, shapes, t, work, stair: bool):
-    """Upper bounds ``h[j][s]`` on the best completion from segment ``j`` starting at ``s``.
+def _completion_bounds(pb, seq, shapes, stair: bool):
+    """Upper bounds on the best completion from segment ``j`` starting at ``s``,
+    time-reversed: ``h[j][t - s]``.
 
     The programme run backwards with every segment's log duration density
-    replaced by a function above it: its peak (``stair=False``; only
-    ``h[0]`` is returned), or a staircase that steps down by
+    replaced by a function above it: its peak (``stair=False``; only the
+    bound of segment 0 is returned), or a staircase that steps down by
     :data:`BOUND_LEVELS` outside their level windows (window maxima from a
-    table of maxima over doubling spans). With the staircase also the suffix
-    maxima ``suf[j]`` of ``cum[c_j] + h[j + 1]`` over segment ends, which
-    bound the ends beyond the widest window.
+    table of maxima over doubling spans). With the staircase also the
+    running maxima ``suf[j]`` (time-reversed suffix maxima) of ``cum[c_j] +
+    h[j + 1]`` over segment ends, which bound the ends beyond the widest
+    window. Only the starts that leave room for the shortest segments
+    before and after them are bounded (-inf elsewhere).
     """
+    t = pb.t
     n = t + 1
+    ws = shapes.w
+    rest = np.concatenate([np.cumsum(ws[::-1])[::-1], [0]])  # shortest length from j on
+    pre = np.concatenate([[0], np.cumsum(ws)])  # shortest length before j
     h = np.full(n, -np.inf)
-    h[t] = 0.0
+    h[0] = 0.0  # at T nothing is left to score
     hs, sufs = [h], []
-    tail = BOUND_LEVELS[-1] if stair else 0.0
+    tail = shapes.steps[-1] if stair else 0.0
     for j in range(len(seq) - 1, -1, -1):
-        c, w = seq[j], int(shapes.w[j])
-        v = cum[c] + h
-        suf = np.maximum.accumulate(v[::-1])[::-1]
-        best = np.full(n, -np.inf)
-        if w < n:
-            best[: n - w] = suf[w:] + (shapes.peak[j] - tail)
+        c, w = seq[j], int(ws[j])
+        lo, hi = int(rest[j + 1]), t - int(pre[j + 1])  # where segment j can end
+        v = pb.cum_r[c][lo : hi + 1] + h[lo : hi + 1]
+        suf = np.maximum.accumulate(v)
+        best = suf + (shapes.peak[j] - tail)  # for the starts lo + w .. hi + w
         if stair:
-            _staircase_maxima(best, v, shapes, j, t)
-            sufs.append(suf)
-        h = (bonus if j > 0 else 0.0) - cum[c] + best
-        work["bound_entries"] += n
+            _staircase_maxima(best, v, shapes, j, w)
+            full = np.full(n, -np.inf)
+            full[lo : hi + 1] = suf
+            full[hi + 1 :] = suf[-1]
+            sufs.append(full)
+        h = np.full(n, -np.inf)
+        starts = slice(lo + w, hi + w + 1)
+        np.subtract(best, pb.cum_r[c][starts], out=h[starts])
+        if j > 0:
+            h[starts] += pb.bonus_r[starts]
+        pb.work["bound_entries"] += hi - lo + 1
         hs.append(h)
     if not stair:
         return h, None
     return hs[::-1], sufs[::-1]
 
 
-def _staircase_maxima(best, v, shapes, j, t):
-    """``best[s] = max(best[s], max of v[s + d] over window i + its step)`` for every level."""
-    n = t + 1
-    lo, hi = shapes.lo[j], np.minimum(shapes.hi[j], t)
-    spans = [np.concatenate([v, np.full(int(hi.max()) + 2, -np.inf)])]
-    width = int((hi - lo).max()) + 1
+def _staircase_maxima(best, v, shapes, j, w):
+    """``best[k] = max(best[k], window max of v + its step)`` over the level windows of
+    segment ``j``: ``v`` holds the ends, ``best`` the starts ``w`` later (time-reversed,
+    so a length ``d`` reaches back from start ``k`` to end ``k + w - d``)."""
+    m = len(v)
+    lo, hi = shapes.lo[j], np.minimum(shapes.hi[j], m + w - 1)  # no longer lag ends in v
+    pad = int(hi.max()) - w + 1
+    spans = [np.concatenate([np.full(pad, -np.inf), v])]
+    width = int(np.maximum(hi - lo, 0).max()) + 1
     step = 1
-    while 2 * step <= width:  # spans[k][x] = max of v[x : x + 2**k]
+    while 2 * step <= width:  # spans[k][x] = max of spans[0][x : x + 2**k]
         prev = spans[-1]
         spans.append(np.maximum(prev[:-step], prev[step:]))
         step *= 2
-    for i in range(len(BOUND_LEVELS)):
+    for i in range(len(shapes.steps)):
         a, b = int(lo[i]), int(hi[i])
         if a > b:
             continue
         k = int(np.log2(b - a + 1))
-        span, b2 = spans[k], b - (1 << k) + 1
-        top = np.maximum(span[a : a + n], span[b2 : b2 + n])
-        top += shapes.peak[j] - (BOUND_LEVELS[i - 1] if i else 0.0)
+        span, x0, x1 = spans[k], pad + w - b, pad + w - a - (1 << k) + 1
+        top = np.maximum(span[x0 : x0 + m], span[x1 : x1 + m])
+        top += shapes.peak[j] - (shapes.steps[i - 1] if i else 0.0)
         np.maximum(best, top, out=best)
 
 
-def _greedy_path(cum, bonus, seq, durs, shapes, h, t) -> float:
+def _forward(rev, t, a, b):
+    """Entries ``a .. b`` (forward time) of a time-reversed array."""
+    return rev[t - b : t - a + 1][::-1]
+
+
+def _greedy_path(pb, seq, shapes, h) -> float:
     """Score of one segmentation whose ends are chosen one by one under the bound ``h``
     (within each segment's widest level window): a lower bound on the optimum."""
+    t, cum, bonus = pb.t, pb.cum, pb.bonus
     s, total = 0, 0.0
     for j, c in enumerate(seq):
         w = int(shapes.w[j])
@@ -409,48 +473,39 @@ def _greedy_path(cum, bonus, seq, durs, shapes, h, t) -> float:
             top = min(t - 1, s + int(shapes.hi[j, -1]))
             if top < s + w:
                 return -np.inf
-            dens = log_duration_density(
-                np.log(np.arange(w, top - s + 1, dtype=np.float64)), durs[j]
-            )
-            tot = cum[c][s + w : top + 1] + h[j + 1][s + w : top + 1] + dens
+            dens = shapes.table(j, top - s + 1)[w:]
+            tot = cum[c][s + w : top + 1] + _forward(h[j + 1], t, s + w, top) + dens
             i = int(np.argmax(tot))
             if not np.isfinite(tot[i]):
                 return -np.inf
             e = s + w + i
-        d = log_duration_density(np.log(np.float64(e - s)), durs[j])
+        d = shapes.table(j, e - s + 1)[e - s]
         total += cum[c][e] - cum[c][s] + float(d) + (bonus[s] if j > 0 else 0.0)
         s = e
     return total
 
 
-def _lag_table(params, w, lag0, lag1):
-    """:func:`log_duration_density` over the lengths ``lag0 .. lag1``; -inf below ``max(1, w)``."""
-    tab = np.full(lag1 - lag0 + 1, -np.inf)
-    first = max(1, w, lag0)
-    if first <= lag1:
-        lags = np.arange(first, lag1 + 1, dtype=np.float64)
-        tab[first - lag0 :] = log_duration_density(np.log(lags), params)
-    return tab
-
-
-def _banded_programme(cum, bonus, seq, durs, shapes, h, suf, t, thr, work):
+def _banded_programme(pb, seq, shapes, h, suf, thr):
     """The duration-prior programme over the states that can still reach ``thr``.
 
     A state (segment ``j`` starting at ``s``) is kept while its forward score
-    plus its completion bound ``h[j][s]`` is at least ``thr``; the ends of a
-    segment scored are those whose bound (the best kept start, the density's
-    maximum over their lags and ``h``) reaches it. Every segmentation
-    scoring at least ``thr`` keeps all its states, so when the result does,
-    it is the full programme's. Returns the score at ``T`` and the interior
-    boundaries, or ``(-inf, None)``.
+    plus its completion bound is at least ``thr``; the ends of a segment
+    scored are those whose bound (the best kept start, the density's maximum
+    over their lags and the completion bound) reaches it. Every
+    segmentation scoring at least ``thr`` keeps all its states, so when the
+    result does, it is the full programme's. Returns the score at ``T`` and
+    the interior boundaries, or ``(-inf, None)``.
     """
+    t, cum, bonus = pb.t, pb.cum, pb.bonus
     s0 = s1 = 0
     a = np.zeros(1)
     backs = []
     a_t = -np.inf
     for j, c in enumerate(seq):
-        w, cc, par = int(shapes.w[j]), cum[c], durs[j]
-        g = a - cc[s0 : s1 + 1] + (bonus[s0 : s1 + 1] if j > 0 else 0.0)
+        w, cc = int(shapes.w[j]), cum[c]
+        g = a - cc[s0 : s1 + 1]
+        if j > 0:
+            g += bonus[s0 : s1 + 1]
         top = g.max()
         if not np.isfinite(top):
             return -np.inf, None
@@ -458,21 +513,21 @@ def _banded_programme(cum, bonus, seq, durs, shapes, h, suf, t, thr, work):
             if t - s0 < w:
                 return -np.inf, None
             r0 = r1 = t
-            tab = _lag_table(par, w, t - s1, t - s0)
+            tab = shapes.table(j, t - s0 + 1)[t - s1 :]
         else:
-            ends = _candidate_ends(cc, h[j + 1], suf[j], shapes, j, par, s0, s1, top, t, thr, work)
+            ends = _candidate_ends(pb, cc, h[j + 1], suf[j], shapes, j, s0, s1, top, thr)
             if ends is None:
                 return -np.inf, None
             r0, r1, full = ends
             tab = full[max(0, r0 - s1) : r1 - s0 + 1]
             if r0 < s1:
                 tab = np.concatenate([np.full(s1 - r0, -np.inf), tab])
-        new, arg = _block_maxima(g, cc, s0, r0, r1, tab, work)
+        new, arg = _block_maxima(g, cc, s0, r0, r1, tab, pb.work)
         backs.append((r0, arg))
         if j == len(seq) - 1:
             a_t = new[0]
             break
-        keep = new + h[j + 1][r0 : r1 + 1] >= thr
+        keep = new + _forward(h[j + 1], t, r0, r1) >= thr
         idx = np.flatnonzero(keep)
         if len(idx) == 0:
             return -np.inf, None
@@ -488,31 +543,36 @@ def _banded_programme(cum, bonus, seq, durs, shapes, h, suf, t, thr, work):
     return a_t, np.asarray(ends[:0:-1], dtype=np.int64)
 
 
-def _candidate_ends(cc, h_next, suf, shapes, j, par, s0, s1, top, t, thr, work):
+def _candidate_ends(pb, cc, h_next, suf, shapes, j, s0, s1, top, thr):
     """The ends ``r0 .. r1`` of segment ``j`` worth scoring from the kept starts
     ``s0 .. s1`` (best start score ``top``), and the density over lags ``0 .. r1 - s0``
     (None when no end is)."""
-    w = int(shapes.w[j])
+    t, w = pb.t, int(shapes.w[j])
     lo, r1 = s0 + w, t - 1
     far = s1 + int(shapes.hi[j, -1]) + 1  # from here on every lag is past the widest window
     if far < t:
-        # there the bound, top + peak - widest step + suf[e], falls with e
-        below = suf[far:t] < thr - top - (shapes.peak[j] - BOUND_LEVELS[-1])
+        # there the bound, top + peak - widest step + suf, falls with the end
+        below = _forward(suf, t, far, t - 1) < thr - top - (shapes.peak[j] - shapes.steps[-1])
         i = int(np.argmax(below))
         if below[i]:
             r1 = far + i - 1
     if r1 < lo:
         return None
-    full = _lag_table(par, w, 0, r1 - s0)
+    full = shapes.table(j, r1 - s0 + 1)
     # the density's maximum over the lags e - s1 .. e - s0 (at least w) of every end e
     n_rows, k = r1 - lo + 1, min(r1 - lo + 1, s1 - s0)
-    dens_hi = full[w : r1 - s0 + 1]
-    dens_lo = np.concatenate([np.full(k, full[w]), full[w : w + n_rows - k]])
-    e = np.arange(lo, r1 + 1)
-    mode_in = (np.maximum(e - s1, w) <= shapes.mode[j]) & (shapes.mode[j] <= e - s0)
-    dens = np.where(mode_in, shapes.peak[j], np.maximum(dens_lo, dens_hi))
-    work["rows"] += n_rows
-    idx = np.flatnonzero(cc[lo : r1 + 1] + h_next[lo : r1 + 1] + top + dens >= thr)
+    dens = full[w : r1 - s0 + 1].copy()
+    np.maximum(dens[k:], full[w : w + n_rows - k], out=dens[k:])
+    if k:
+        np.maximum(dens[:k], full[w], out=dens[:k])
+    mode = shapes.mode[j]
+    m0, m1 = max(lo, int(np.ceil(mode)) + s0), min(r1, int(np.floor(mode)) + s1)
+    if m0 <= m1 and mode >= w:  # ends whose lags span the mode
+        dens[m0 - lo : m1 - lo + 1] = shapes.peak[j]
+    pb.work["rows"] += n_rows
+    bound = cc[lo : r1 + 1] + _forward(h_next, t, lo, r1)
+    bound += dens
+    idx = np.flatnonzero(bound >= thr - top)
     if len(idx) == 0:
         return None
     return lo + int(idx[0]), lo + int(idx[-1]), full
@@ -524,7 +584,9 @@ def _block_maxima(g, cc, s0, r0, r1, tab, work):
     over the lags ``r0 - s_last .. r1 - s0``. As in :func:`duration_step`, the rows
     are windows of the reversed table, in blocks of :data:`DECODE_BLOCK_ELEMENTS`."""
     ncol, nrow = len(g), r1 - r0 + 1
-    win = np.lib.stride_tricks.sliding_window_view(tab[::-1], ncol)  # row r1 - e
+    rev = tab[::-1]
+    # row r1 - e holds dens(e - s0 - i) at column i
+    win = np.lib.stride_tricks.as_strided(rev, (nrow, ncol), (rev.strides[0],) * 2, writeable=False)
     new = np.full(nrow, -np.inf)
     arg = np.zeros(nrow, dtype=np.int64)
     rows = max(1, DECODE_BLOCK_ELEMENTS // ncol)
