@@ -50,9 +50,15 @@ def test_fit_writes_a_model(data, capsys, tmp_path):
     assert seg.smooth_s == 0.05 and seg.dt_ == 0.01 and seg.n_dofs_ == 3
     # from a recordings folder too (its recordings resampled to the folder's dt)
     assert main(["fit", "--segmenter", "uniform", "--data", str(root / "recs"), "--out",
-                 str(tmp_path / "u.npz")]) == 0  # fmt: skip
+                 str(tmp_path / "u.npz"), "--param", "fit_rate=data"]) == 0  # fmt: skip
     assert "3 recordings" in json.loads(capsys.readouterr().out)["data"]
     assert Segmenter.load(tmp_path / "u.npz").dt_ == 0.01
+    # by default at the scale of the movement: a whole multiple of the folder's dt
+    assert main(["fit", "--segmenter", "uniform", "--data", str(root / "recs"), "--out",
+                 str(tmp_path / "m.npz")]) == 0  # fmt: skip
+    capsys.readouterr()
+    k = Segmenter.load(tmp_path / "m.npz").dt_ / 0.01
+    assert k >= 1 and abs(k - round(k)) < 1e-9
 
 
 @pytest.mark.filterwarnings("ignore:label .* left out of the library")

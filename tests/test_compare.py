@@ -59,6 +59,7 @@ def spy_module(tmp_path_factory):
 
             class Spy(Segmenter):
                 has_labels = True
+                fit_rate = "data"  # fitted at the folder's rate, as the checks below expect
 
                 def __init__(self, log=None, n_segments=3):
                     self.log = log

@@ -212,8 +212,9 @@ def test_cartesian_recordings_read_three_positions_by_default(recset_force):
 def test_default_fit_recordings_fits_on_the_recordings(recset):
     from probseg.segmenters.base import get_segmenter
 
-    z = get_segmenter("zvc").fit_recordings(recset, [0, 1, 2])
-    ref = get_segmenter("zvc").fit(
+    # at the data's rate (fit_rate="data"): the recordings themselves, as they are
+    z = get_segmenter("zvc", fit_rate="data").fit_recordings(recset, [0, 1, 2])
+    ref = get_segmenter("zvc", fit_rate="data").fit(
         [r.data for r in recset.recordings[:3]],
         [r.boundaries for r in recset.recordings[:3]],
         dt=DT,
