@@ -776,3 +776,229 @@ def test_ensemble_member_zero_may_have_its_own_network_and_signals(recset_force,
     # a list of one member is that member's settings, not the ensemble's
     one = NeuralSegmenter(ensemble=[{"features": "speed"}], **TINY).fit_recordings(rs, [0, 1, 2])
     assert one.features_ == "speed" and len(one.members_) == 1
+
+
+# ---------------------------------------------------------------------------
+# Decoding with a duration prior (probseg.segmenters.neural.decoding): the
+# branch and bound of decode_sequences against the dense O(L T^2) programme
+# it replaced, kept here as the reference, and the growth of its work.
+# ---------------------------------------------------------------------------
+
+
+def _dense_duration_decode(logp, log_pb, seqs, prior, mins, log_dur):
+    """The previous decoder: every (start, end) pair of every segment, O(L T^2).
+
+    The same sums in the same order (segment start score plus the density of
+    the lag, the first best start of every end), so ties break alike.
+    """
+    from probseg.segmenters.neural import log_duration_density
+
+    logp = np.asarray(logp, dtype=np.float64)
+    k, t = logp.shape
+    cum = np.zeros((k, t + 1))
+    np.cumsum(logp, axis=1, out=cum[:, 1:])
+    bonus = np.concatenate([np.asarray(log_pb, dtype=np.float64), [-np.inf]])
+    mins = np.maximum(1, np.asarray(mins))
+    pos = np.arange(t + 1)
+    lag = pos[:, None] - pos[None, :]  # end - start
+    tables: dict = {}
+    best = (-np.inf, np.zeros(0, dtype=np.int64), -1)
+    for q, seq in enumerate(seqs):
+        if mins[list(seq)].sum() > t:
+            continue
+        a = np.full(t + 1, -np.inf)
+        a[0] = 0.0
+        back = []
+        for j, c in enumerate(seq):
+            g = a - cum[c] + (bonus if j > 0 else 0.0)
+            if j == 0:
+                g[1:] = -np.inf
+            w = int(mins[c])
+            if log_dur is None or log_dur[q] is None:  # running maxima
+                m = np.maximum.accumulate(g)
+                arg = np.maximum.accumulate(np.where(g >= m, pos, 0))
+                a = np.full(t + 1, -np.inf)
+                a[w:] = cum[c][w:] + m[: t + 1 - w]
+                back.append(np.concatenate([np.zeros(w, dtype=np.int64), arg[: t + 1 - w]]))
+                continue
+            par = tuple(log_dur[q][j])
+            if (par, w) not in tables:
+                dens = np.full(lag.shape, -np.inf)
+                ok = lag >= w
+                dens[ok] = log_duration_density(np.log(lag[ok].astype(np.float64)), par)
+                tables[par, w] = dens
+            m = tables[par, w] + g[None, :]
+            arg = np.argmax(m, axis=1)
+            top = m[pos, arg]
+            fin = np.isfinite(top)
+            a = np.where(fin, cum[c] + top, -np.inf)
+            back.append(np.where(fin, arg, 0))
+        score = a[t] + prior[q]
+        if score > best[0]:
+            ends = [t]
+            for j in range(len(seq) - 1, 0, -1):
+                ends.append(int(back[j][ends[-1]]))
+            best = (score, np.asarray(ends[:0:-1], dtype=np.int64), q)
+    return best[1], best[2]
+
+
+def _cyclic_scores(rng, n_cycles, medians=(40, 60, 30), sharp=2.0, extra=True):
+    """Label and boundary log-probabilities of ``n_cycles`` cycles of three labels.
+
+    The true label gets ``sharp`` more logit than noise, a true boundary a
+    probability near 0.5 against 0.03 elsewhere; the grammar holds the true
+    sequence and, with ``extra``, one of half as many cycles and one of one
+    cycle more; Student t priors (2 dof) around the median lengths.
+    """
+    lab, bounds, n = [], [], 0
+    for _ in range(n_cycles):
+        for c, med in enumerate(medians):
+            d = max(8, int(round(med * np.exp(0.12 * rng.standard_normal()))))
+            lab += [c] * d
+            n += d
+            bounds.append(n)
+    lab = np.array(lab)
+    logits = rng.standard_normal((3, n))
+    logits[lab, np.arange(n)] += sharp
+    logp = logits - np.log(np.exp(logits).sum(axis=0, keepdims=True))
+    pb = np.full(n, 0.03)
+    pb[bounds[:-1]] = 0.5
+    log_pb = np.log(np.clip(pb * np.exp(0.5 * rng.standard_normal(n)), 1e-4, 0.99))
+    seqs = [[0, 1, 2] * n_cycles]
+    if extra:
+        seqs += [[0, 1, 2] * max(1, n_cycles // 2), [0, 1, 2] * (n_cycles + 1)]
+    log_dur = [[(np.log(medians[c]), 0.12 * np.sqrt(4 / 3), 2.0) for c in q] for q in seqs]
+    prior = np.log(np.full(len(seqs), 1.0 / len(seqs)))
+    return logp, log_pb, seqs, prior, [15, 22, 12], log_dur
+
+
+def _three_phase_scores(rng, t, sharp=2.0):
+    """Scores of one reach, wipe, retract over ``t`` steps (15 %, 70 %, 15 %): the
+    number of segments stays, their lengths grow with ``t``."""
+    shares = np.array([0.15, 0.7, 0.15])
+    b = np.round(np.cumsum(shares * t * np.exp(0.05 * rng.standard_normal(3)))[:2]).astype(int)
+    lab = np.zeros(t, dtype=int)
+    lab[b[0] : b[1]] = 1
+    lab[b[1] :] = 2
+    logits = rng.standard_normal((3, t))
+    logits[lab, np.arange(t)] += sharp
+    logp = logits - np.log(np.exp(logits).sum(axis=0, keepdims=True))
+    pb = np.full(t, 0.03)
+    pb[b] = 0.5
+    log_pb = np.log(np.clip(pb * np.exp(0.5 * rng.standard_normal(t)), 1e-4, 0.99))
+    seqs = [[0, 1, 2], [0, 1, 2, 0]]
+    log_dur = [
+        [(np.log(f * t), 0.1, 2.0) for f in shares],
+        [(np.log(f * t), 0.2) for f in (0.15, 0.5, 0.15, 0.2)],
+    ]
+    return logp, log_pb, seqs, np.log([0.7, 0.3]), [int(0.05 * t)] * 3, log_dur
+
+
+def _random_decoding_case(rng):
+    """Unstructured scores, random grammars and priors (normal, t, none), some ties."""
+    k, t = int(rng.integers(2, 5)), int(rng.integers(5, 160))
+    logits = rng.standard_normal((k, t)) * rng.uniform(0.2, 4)
+    if rng.uniform() < 0.5:  # runs of one label
+        lab = np.repeat(rng.integers(0, k, 8), t // 8 + 1)[:t]
+        logits[lab, np.arange(t)] += rng.uniform(0, 5)
+    logp = logits - np.log(np.exp(logits).sum(axis=0, keepdims=True))
+    log_pb = np.log(rng.uniform(0.001, 1.0, t))
+    if rng.uniform() < 0.15:  # whole numbers: many equal scores
+        logp, log_pb = np.round(logp), np.round(log_pb)
+    n_seq = int(rng.integers(1, 4))
+    seqs = [list(rng.integers(0, k, int(rng.integers(1, 8)))) for _ in range(n_seq)]
+    log_dur = []
+    for seq in seqs:
+        if rng.uniform() < 0.2:
+            log_dur.append(None)
+            continue
+        row = []
+        for _ in seq:
+            par = [float(np.log(rng.uniform(1, max(2, 2 * t / len(seq))))), rng.uniform(0.05, 1.5)]
+            r = rng.uniform()
+            if r < 0.4:
+                par.append(float(rng.integers(1, 6)))
+            elif r < 0.55:
+                par.append(float(rng.uniform(0.3, 30)))
+            row.append(par)
+        log_dur.append(row)
+    prior = np.log(rng.dirichlet(np.ones(n_seq)))
+    return logp, log_pb, seqs, prior, rng.integers(1, 6, k), log_dur
+
+
+def test_duration_decoding_equals_the_dense_programme_on_random_inputs():
+    from probseg.segmenters.neural import decode_sequences
+
+    rng = np.random.default_rng(11)
+    for _ in range(300):
+        case = _random_decoding_case(rng)
+        want = _dense_duration_decode(*case)
+        b, q = decode_sequences(*case)
+        assert q == want[1]
+        np.testing.assert_array_equal(b, want[0])
+
+
+@pytest.mark.parametrize("sharp", [0.5, 1.0, 2.5])
+def test_duration_decoding_equals_the_dense_programme_on_long_inputs(sharp):
+    from probseg.segmenters.neural import decode_sequences
+
+    rng = np.random.default_rng(int(10 * sharp))
+    cases = [_cyclic_scores(rng, 10, sharp=sharp), _three_phase_scores(rng, 1500, sharp)]
+    for case in cases:
+        work = {}
+        b, q = decode_sequences(*case, work=work)
+        want = _dense_duration_decode(*case)
+        assert q == want[1] and len(b) == len(case[2][q]) - 1
+        np.testing.assert_array_equal(b, want[0])
+        # far fewer (start, end) pairs than the dense programme's L T^2 / 2
+        t = case[0].shape[1]
+        assert work["pairs"] < 0.05 * sum(len(s) for s in case[2]) * t**2 / 2
+
+
+def test_duration_decoding_does_not_depend_on_the_bound_levels(monkeypatch):
+    import probseg.segmenters.neural.decoding as nm
+
+    rng = np.random.default_rng(12)
+    cases = [_cyclic_scores(rng, 6, sharp=1.0)] + [_random_decoding_case(rng) for _ in range(30)]
+    whole = [nm.decode_sequences(*c) for c in cases]
+    for levels in [(8.0,), (0.1, 0.2, 0.4, 0.8, 1.6, 3.2, 6.4, 12.8)]:
+        monkeypatch.setattr(nm, "BOUND_LEVELS", levels)
+        for c, (b, q) in zip(cases, whole, strict=True):
+            b2, q2 = nm.decode_sequences(*c)
+            assert q2 == q
+            np.testing.assert_array_equal(b2, b)
+    monkeypatch.setattr(nm, "BOUND_LEVELS", (1.0, 0.5))
+    with pytest.raises(ValueError, match="BOUND_LEVELS"):
+        nm.decode_sequences(*cases[0])
+
+
+def test_duration_decoding_work_grows_linearly_with_the_recording():
+    from probseg.segmenters.neural import decode_sequences
+
+    # a fixed number of segments whose lengths grow with the recording (a
+    # long wipe between a reach and a retract): work linear in T
+    totals = []
+    for t in (1000, 2000, 4000, 8000):
+        work = {}
+        case = _three_phase_scores(np.random.default_rng(13), t)
+        b, q = decode_sequences(*case, work=work)
+        assert q == 0 and len(b) == 2
+        totals.append(work["pairs"] + work["rows"] + work["bound_entries"])
+    ratios = np.diff(np.log2(totals))  # log2 of the growth per doubling of T
+    assert ratios.max() < 1.15, totals
+
+
+def test_duration_decoding_work_on_repeated_cycles():
+    from probseg.segmenters.neural import decode_sequences
+
+    # segments in proportion to the recording: the bound passes visit every
+    # (segment, start) state once or twice, O(L T); the scored pairs stay few
+    for n_cycles in (5, 10, 20, 40):
+        work = {}
+        case = _cyclic_scores(np.random.default_rng(14), n_cycles)
+        b, q = decode_sequences(*case, work=work)
+        assert q == 0
+        t, states = case[0].shape[1], sum(len(s) for s in case[2]) * (case[0].shape[1] + 1)
+        assert work["bound_entries"] <= 2 * states
+        assert work["pairs"] + work["rows"] <= 0.05 * states
+        assert work["pairs"] < 1e-3 * len(case[2][0]) * t**2 / 2

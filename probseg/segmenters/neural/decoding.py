@@ -53,7 +53,7 @@ __all__ = [
 #: nats below the peak of a segment's log duration density at which the
 #: staircase of the completion bound steps down (see :func:`decode_sequences`);
 #: more levels: a tighter bound, narrower bands, a dearer backward pass
-BOUND_LEVELS = (0.5, 1.0, 2.0, 4.0)
+BOUND_LEVELS = (0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0, 4.0)
 
 
 def decode_sequences(
