@@ -17,16 +17,21 @@ Without a duration prior the programme takes running maxima, O(L T) for a
 sequence of ``L`` segments over ``T`` steps. With one, every (start, end)
 pair of a segment has its own score, O(L T^2) when all are tried
 (:func:`duration_step`). :func:`decode_sequences` instead runs an exact
-branch and bound: a backward pass gives an upper bound on the best
-completion of every state (segment ``j`` starting at step ``s``), with the
-duration density replaced by a staircase above it (:data:`BOUND_LEVELS`);
-a greedy path under that bound gives a lower bound on the optimum; and the
-forward programme then scores only the pairs whose states can still reach
-the lower bound (forward score plus completion bound), which on a clear
-recording is a narrow band around the best segmentation. Every pruned
+branch and bound. A backward pass bounds the best completion of every
+state (segment ``j`` starting at step ``s``) from above, the duration
+density replaced by a staircase above it (:data:`BOUND_LEVELS`); a greedy
+path under that bound gives a lower bound on the optimum; and the forward
+programme then scores only the (start, end) pairs whose states can still
+reach the lower bound (forward score plus completion bound). Every pruned
 state provably lies on no segmentation scoring as much as the result, so
 scores, boundaries and the chosen sequence, ties included, are those of the
 full programme (the same floating-point sums, the same first maximum).
+The bound passes cost O(L T), a few vector operations per segment; the
+forward programme costs what its band holds, which on a clear recording is
+a narrow band around the best segmentation. The band widens with the slack
+of the bound, which adds up over the segments still to come: for a
+recording whose number of segments grows with its length (a repeated
+cycle) the work grows faster than ``T``, though far below ``L T^2``.
 """
 
 from __future__ import annotations
@@ -72,14 +77,15 @@ def decode_sequences(
     module docstring, whose work on a clear recording grows with ``T``
     like the bands it keeps (plus O(L T) for the bound passes), not like
     ``L T^2``. Ties go to the first sequence and, within it, to the
-    earliest boundaries of the last segments, as in the full programme.
+    earliest start of every segment from the last one back, as in the full
+    programme.
 
     Parameters
     ----------
     logp : ndarray, shape (K, T)
-        Per-step log-probability of every label (at most 0).
+        Per-step log-probability of every label.
     log_pb : ndarray, shape (T,)
-        Log-probability of a boundary at every step (at most 0).
+        Log-probability of a boundary at every step.
     sequences : list of list of int
         Allowed label sequences (indices into ``logp``'s rows).
     log_prior : sequence of float, optional
@@ -255,12 +261,16 @@ def _bound_and_branch(pb, sequences, log_dur, mins, prior, pending, found, steps
                 continue
         h, suf = _completion_bounds(pb, seq, shapes, stair=True)
         lower = _greedy_path(pb, seq, shapes, h) + prior[q]
-        theta = max(best, lower - tol)
-        a_t, ends = _banded_programme(pb, seq, shapes, h, suf, theta - prior[q] - tol)
-        score = a_t + prior[q]
-        if score >= theta and np.isfinite(score):
-            found[q] = (score, ends)
-            best = max(best, score)
+        for theta in (max(best, lower - tol), best):
+            # the greedy path itself scores above the first threshold, so the
+            # second (that of the best so far) is only a safeguard
+            a_t, ends = _banded_programme(pb, seq, shapes, h, suf, theta - prior[q] - tol)
+            score = a_t + prior[q]
+            if score >= theta and np.isfinite(score):
+                found[q] = (score, ends)
+                best = max(best, score)
+            if score >= theta or theta <= best:
+                break
 
 
 class _Shapes:
@@ -273,8 +283,9 @@ class _Shapes:
     :data:`BOUND_LEVELS` they were made for).
     In ``log d`` the density decreases, then increases up to the mode, then
     decreases (a normal: no first part), so its maximum over an interval of
-    lengths is at an end or at the mode, and every level set lies within
-    one interval. :meth:`table` keeps the density over lengths.
+    lengths is at an end or at the mode, and the hull of a level set is
+    found by bisection on the monotone parts. :meth:`table` keeps the
+    density over lengths.
     """
 
     def __init__(self, key, steps, w, peak, mode, lo, hi):
