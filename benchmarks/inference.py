@@ -155,6 +155,10 @@ def time_long(seg, lengths, threads, repeats: int, seed: int) -> None:
     else:
         print("no grammar: boundaries are peaks of the boundary probability")
     print(
+        f"torch {torch.__version__}, {os.cpu_count()} CPUs, load average "
+        f"{os.getloadavg()[0]:.2f} at the start (other processes share the CPUs)"
+    )
+    print(
         "| torch threads | recording | model steps | features ms | forward ms | decode ms "
         "| predict ms |"
     )
