@@ -330,7 +330,7 @@ def _bisect(ok, a, b, last: bool, steps: int = 48):
     return a if last else b
 
 
-@lru_cache(maxsize=256)
+@lru_cache(maxsize=32)
 def _slot_shapes(key: tuple, ws: tuple, steps: tuple) -> _Shapes:
     """:class:`_Shapes` of the segments of a sequence (``key``: :func:`_params_key`;
     ``ws`` their shortest lengths, ``steps`` the levels)."""
@@ -403,8 +403,9 @@ def _completion_bounds(pb, seq, shapes, stair: bool):
     table of maxima over doubling spans). With the staircase also the
     running maxima ``suf[j]`` (time-reversed suffix maxima) of ``cum[c_j] +
     h[j + 1]`` over segment ends, which bound the ends beyond the widest
-    window. Only the starts that leave room for the shortest segments
-    before and after them are bounded (-inf elsewhere).
+    window; ``h[0]`` is then not computed (None). Only the starts that leave
+    room for the shortest segments before and after them are bounded (-inf
+    elsewhere).
     """
     t = pb.t
     n = t + 1
@@ -420,13 +421,17 @@ def _completion_bounds(pb, seq, shapes, stair: bool):
         lo, hi = int(rest[j + 1]), t - int(pre[j + 1])  # where segment j can end
         v = pb.cum_r[c][lo : hi + 1] + h[lo : hi + 1]
         suf = np.maximum.accumulate(v)
-        best = suf + (shapes.peak[j] - tail)  # for the starts lo + w .. hi + w
         if stair:
-            _staircase_maxima(best, v, shapes, j, w)
             full = np.full(n, -np.inf)
             full[lo : hi + 1] = suf
             full[hi + 1 :] = suf[-1]
             sufs.append(full)
+            if j == 0:  # the forward programme starts at 0 and needs no bound there
+                hs.append(None)
+                break
+        best = suf + (shapes.peak[j] - tail)  # for the starts lo + w .. hi + w
+        if stair:
+            _staircase_maxima(best, v, shapes, j, w)
         h = np.full(n, -np.inf)
         starts = slice(lo + w, hi + w + 1)
         np.subtract(best, pb.cum_r[c][starts], out=h[starts])
