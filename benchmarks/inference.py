@@ -182,8 +182,8 @@ def time_long(seg, lengths, threads, repeats: int, seed: int) -> None:
                 t_d, dec = 0.0, None
             t_p, pred = _median_time(lambda x=x: seg.predict([x], dt=LONG_DT), repeats)
             if dec is not None:  # the stages are those of predict
-                r = seg.model_dt_ / LONG_DT
-                b = np.unique(np.rint(dec[0] * r).astype(np.int64))
+                r = seg._model_steps_per_step(LONG_DT)
+                b = np.unique(np.rint(dec[0] / r).astype(np.int64))
                 assert np.array_equal(b[(b > 0) & (b < len(x))], pred[0])
             print(
                 f"| {th} | {len(x) * LONG_DT:.0f} s | {len(feats[0])} | {1e3 * t_f:.1f} "
