@@ -115,7 +115,7 @@ def _moving_mean(a: np.ndarray, w: int) -> np.ndarray:
     return (c[w:] - c[:-w])[: len(a)] / w
 
 
-def periodicity(v: np.ndarray, window: int, lags: tuple[int, int]) -> np.ndarray:
+def periodicity(v: np.ndarray, window: int, lags: tuple[int, int], stride: int = 1) -> np.ndarray:
     """How much the movement around every step repeats itself, and at what lag.
 
     ``r_l(t)`` is the normalised correlation of the velocity with itself ``l``
@@ -134,6 +134,12 @@ def periodicity(v: np.ndarray, window: int, lags: tuple[int, int]) -> np.ndarray
         Steps of the centred window.
     lags : (int, int)
         Smallest and largest period tried, in steps.
+    stride : int
+        Evaluate the score exactly at every ``stride``-th step (and the last
+        one) and interpolate linearly in between (the best period: the one of
+        the nearest evaluated step). The score is a mean over ``window``
+        steps, so a stride well below the window changes it little and cuts
+        the cost by about ``stride``.
 
     Returns
     -------
@@ -145,25 +151,34 @@ def periodicity(v: np.ndarray, window: int, lags: tuple[int, int]) -> np.ndarray
     out = np.zeros((t, 2))
     if t < lo + 2:
         return out
-    e = (v * v).sum(axis=1)
+    if int(stride) != stride or stride < 1:
+        raise ValueError(f"stride must be a positive integer; got {stride}")
+    grid = np.arange(0, t, int(stride))
+    if grid[-1] != t - 1:
+        grid = np.append(grid, t - 1)
+    cols = [np.ascontiguousarray(v[:, j]) for j in range(v.shape[1])]
+    ce = np.concatenate([[0.0], np.cumsum((v * v).sum(axis=1))])
+    half_w = window // 2
 
     def corr(lag):
         n = t - lag
-        prod = (v[:n] * v[lag:]).sum(axis=1)
-        # pairs (tau, tau + lag) with midpoint tau + lag / 2 in [t - w/2, t + w/2]
-        start = np.clip(np.arange(t) - window // 2 - lag // 2, 0, n)
-        stop = np.clip(np.arange(t) + window // 2 - lag // 2 + 1, 0, n)
+        prod = cols[0][:n] * cols[0][lag:]
+        for c in cols[1:]:
+            prod += c[:n] * c[lag:]
         cp = np.concatenate([[0.0], np.cumsum(prod)])
-        ca = np.concatenate([[0.0], np.cumsum(e[:n])])
-        cb = np.concatenate([[0.0], np.cumsum(e[lag:])])
+        # pairs (tau, tau + lag) with midpoint tau + lag / 2 in [t - w/2, t + w/2]
+        stop = np.clip(grid + half_w - lag // 2 + 1, 0, n)
+        start = np.clip(grid - half_w - lag // 2, 0, n)
         num = cp[stop] - cp[start]
-        den = np.sqrt(np.maximum((ca[stop] - ca[start]) * (cb[stop] - cb[start]), 1e-300))
+        den = np.sqrt(
+            np.maximum((ce[stop] - ce[start]) * (ce[stop + lag] - ce[start + lag]), 1e-300)
+        )
         r = np.where(stop - start > 0, num / den, 0.0)
         return np.where(den > 1e-150, r, 0.0)
 
     cache: dict[int, np.ndarray] = {}
-    best = np.full(t, -np.inf)
-    arg = np.zeros(t)
+    best = np.full(len(grid), -np.inf)
+    arg = np.zeros(len(grid))
     for lag in range(lo, min(hi, t - 2) + 1):
         half = max(1, lag // 2)
         for q in (lag, half):
@@ -173,8 +188,16 @@ def periodicity(v: np.ndarray, window: int, lags: tuple[int, int]) -> np.ndarray
         better = score > best
         best = np.where(better, score, best)
         arg = np.where(better, lag, arg)
-    out[:, 0] = np.where(np.isfinite(best), best, 0.0)
-    out[:, 1] = np.where(np.isfinite(best), arg / hi, 0.0)
+    found = np.isfinite(best)
+    best = np.where(found, best, 0.0)
+    arg = np.where(found, arg / hi, 0.0)
+    if len(grid) == t:
+        out[:, 0], out[:, 1] = best, arg
+        return out
+    steps = np.arange(t)
+    out[:, 0] = np.interp(steps, grid, best)
+    nearest = np.clip(np.searchsorted(grid, steps - int(stride) / 2.0), 0, len(grid) - 1)
+    out[:, 1] = arg[nearest]
     return out
 
 
