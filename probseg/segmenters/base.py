@@ -33,12 +33,13 @@ import importlib
 import importlib.metadata
 import importlib.util
 import inspect
+from collections.abc import Sequence
 from typing import Any, ClassVar
 
 import numpy as np
 
 from .._io import load_npz, save_npz
-from .._validation import as_boundaries, as_trajectory_list, seconds_to_samples
+from .._validation import as_boundaries, as_trajectory, as_trajectory_list, seconds_to_samples
 from ..signal import peaks_to_boundaries, resample, select_spaced
 
 __all__ = [
@@ -74,6 +75,7 @@ ENTRY_POINT_GROUP = "probseg.segmenters"
 _REGISTRY: dict[str, str] = {
     "neural": "probseg.segmenters.neural:NeuralSegmenter",
     "em_hsmm": "probseg.segmenters.em_hsmm:EMHSMMSegmenter",
+    "neural_pretrained": "probseg.segmenters.neural.pretrained:ZeroShotSegmenter",
 }
 
 #: class paths written into model files by earlier versions -> where the class lives now
@@ -196,6 +198,10 @@ class Segmenter(abc.ABC):
     #: force) that stitching carries but rests, speeds and rotations ignore.
     #: None: every column is a position
     position_columns: ClassVar[int | None] = None
+    #: fits and predicts on trajectories of any channel counts, each its own
+    #: (``n_dofs_`` is then the first training trajectory's, not enforced);
+    #: False (the default): every trajectory has the fitted DoF count
+    any_dofs: ClassVar[bool] = False
 
     # ------------------------------------------------------- parameters
     @classmethod
@@ -268,7 +274,11 @@ class Segmenter(abc.ABC):
         return X, (None if dt is None else float(dt)), boundaries, labels
 
     def _check_X(self, X, n_dofs=None) -> list[np.ndarray]:
-        return as_trajectory_list(X, "X", n_dofs=n_dofs, min_steps=self.min_length)
+        if not self.any_dofs:
+            return as_trajectory_list(X, "X", n_dofs=n_dofs, min_steps=self.min_length)
+        # any channel counts: the list's checks on its head, every trajectory on its own
+        as_trajectory_list(X[:1] if isinstance(X, Sequence | np.ndarray) else X, "X")
+        return [as_trajectory(x, f"X[{i}]", min_steps=self.min_length) for i, x in enumerate(X)]
 
     # --------------------------------------------------------------- fit
     def fit(self, X, boundaries=None, labels=None, dt=None) -> Segmenter:

@@ -54,6 +54,15 @@ the architecture. probseg's detector, :class:`NeuralSegmenter`:
   was not trained on cannot be predicted: their segments get the nearest
   known label, and sequence decoding only produces the training recordings'
   sequences.
+* **Pretrained** (beyond the paper; :mod:`.general`): with
+  ``features="general"`` the input channels do not depend on the number,
+  order, units or scale of the columns, and one detector fits and predicts
+  on trajectories of any channel counts. :meth:`NeuralSegmenter.pretrained`
+  loads the one shipped with the package, trained on
+  :func:`probseg.corpus.general_corpus`; it segments recordings without
+  training on them, ``fit`` / ``fit_recordings`` fine-tune it
+  (``warm_start``), and the registry's ``"neural_pretrained"``
+  (:class:`~.pretrained.ZeroShotSegmenter`) is it used zero-shot.
 * **Ensembles** (:mod:`.ensemble`, ``ensemble``): several networks, each
   with its own seed (and, from :meth:`NeuralSegmenter.fit_recordings`, its
   own stitched tasks, or its own features and ``transfer`` options), whose
@@ -72,7 +81,8 @@ tensor-only ``torch.save`` files loaded with ``weights_only=True``.
 
 Modules: :mod:`.inputs` (features), :mod:`.networks` (the networks, running
 them), :mod:`.training` (training loop, checkpoints, the decision),
-:mod:`.decoding` (sequence decoding with a duration prior), :mod:`.ensemble`
+:mod:`.decoding` (sequence decoding with a duration prior), :mod:`.general`
+(the channel-count-invariant features, the shipped models), :mod:`.ensemble`
 (members and their mixture), :mod:`.options` (the ``transfer`` options),
 :mod:`.recordings` (the recordings pipeline) and :mod:`.segmenter` (the
 class). Everything public is importable from here.
@@ -120,14 +130,13 @@ from .decoding import (
     log_duration_density,
 )
 from .ensemble import MEMBER_SETTINGS
+from .general import GENERAL_CHANNELS, features, general_features, n_features
 from .inputs import (
     FEATURE_SETS,
     PERIODIC_LAGS_S,
     PERIODIC_WINDOW_S,
     POSITION_COLUMNS,
     SIGNAL_MODES,
-    features,
-    n_features,
     periodicity,
     position_columns_of,
 )
@@ -142,6 +151,7 @@ __all__ = [
     "ARCHS",
     "DECODE_BLOCK_ELEMENTS",
     "FEATURE_SETS",
+    "GENERAL_CHANNELS",
     "MEMBER_SETTINGS",
     "PERIODIC_LAGS_S",
     "PERIODIC_WINDOW_S",
@@ -152,6 +162,7 @@ __all__ = [
     "NeuralSegmenter",
     "decode_sequences",
     "features",
+    "general_features",
     "log_duration_density",
     "n_features",
     "parse_transfer",

@@ -44,7 +44,9 @@ __all__ = [
 
 
 #: channels of every feature set for the three position columns alone
-FEATURE_SETS = {"kinematic": 10, "speed": 13, "motion": 10, "periodic": 15}
+#: (``"general"``: the channel-count-invariant set of :mod:`.general`, 13 channels
+#: for any number of columns, computed by :func:`.general.features`)
+FEATURE_SETS = {"kinematic": 10, "speed": 13, "motion": 10, "periodic": 15, "general": 13}
 #: the first columns of a Cartesian trajectory are its x y z positions; any
 #: further columns are extra signals (a force, a gripper opening), see
 #: :func:`features` and :func:`position_columns_of`
@@ -251,8 +253,11 @@ def features(
     -------
     ndarray, shape (T, n_features(kind, E, signals, P)), float32
     """
-    if kind not in FEATURE_SETS:
-        raise ValueError(f"features must be one of {tuple(FEATURE_SETS)}; got {kind!r}")
+    if kind not in _PER_POSITION:
+        raise ValueError(
+            f"features must be one of {tuple(_PER_POSITION)} here; got {kind!r}"
+            + (" (computed by .general.features)" if kind == "general" else "")
+        )
     p = _checked_positions(positions)
     x = np.asarray(x)
     if x.ndim != 2 or x.shape[1] < p:
@@ -309,8 +314,11 @@ def n_features(
     signals beside them: ``FEATURE_SETS[kind]`` for three positions, and
     ``3P + 1``, ``3P + 4``, ``2P + 4``, ``3P + 6`` for ``P`` (kinematic, speed,
     motion, periodic), plus two per signal (per 3-vector with ``"norm"``)."""
-    if kind not in FEATURE_SETS:
-        raise ValueError(f"features must be one of {tuple(FEATURE_SETS)}; got {kind!r}")
+    if kind not in _PER_POSITION:
+        raise ValueError(
+            f"features must be one of {tuple(_PER_POSITION)} here; got {kind!r}"
+            + (" (computed by .general.features)" if kind == "general" else "")
+        )
     if signals not in SIGNAL_MODES:
         raise ValueError(f"signals must be one of {SIGNAL_MODES}; got {signals!r}")
     p = _checked_positions(positions)

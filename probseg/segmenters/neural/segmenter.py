@@ -10,6 +10,7 @@ recordings pipeline of :mod:`.recordings`.
 
 from __future__ import annotations
 
+from importlib.resources import as_file
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +19,8 @@ from ..._validation import seconds_to_samples
 from ..base import Segmenter, checked_boundaries, peaks_to_boundaries, resample
 from .decoding import decode_outputs
 from .ensemble import fit_members, member_specs, mix_outputs
-from .inputs import POSITION_COLUMNS, features, n_features, position_columns_of
+from .general import features, n_features, pretrained_path, warm_start_state
+from .inputs import POSITION_COLUMNS, position_columns_of
 from .networks import (
     boundary_proba,
     boundary_probabilities,
@@ -77,8 +79,13 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
     seed : int
     progress : bool
         Show tqdm progress bars.
-    features : {"auto", "kinematic", "speed", "motion", "periodic"}
-        Input channels (see :func:`features`). ``"auto"``: ``"kinematic"``
+    features : {"auto", "kinematic", "speed", "motion", "periodic", "general"}
+        Input channels (see :func:`features`). ``"general"``: the channels of
+        :func:`~.general.general_features`, which do not depend on the number,
+        order, units or scale of the columns; such a detector fits and
+        predicts on trajectories of any channel counts (``any_dofs``; every
+        column is read alike, ``position_columns`` and ``signals`` do not
+        apply). ``"auto"``: ``"kinematic"``
         for :meth:`fit` (the paper's synthetic protocol, as in its Table 1)
         and ``"periodic"`` for :meth:`fit_recordings`, where real speeds
         differ in scale from stitched ones and a periodic phase must be told
@@ -133,6 +140,15 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
         average on member 0's validation split, which the other members have
         not trained on. All members must agree on the ``decode`` and
         ``calibrate`` options.
+    warm_start : bool
+        False (default): every fit starts from a freshly initialised network.
+        True: a fit of a model that already has a network (loaded, e.g.
+        :meth:`pretrained`, or fitted before) trains that network further
+        and keeps its feature standardisation and its outputs (a network
+        without a label head, as the pretrained one, learns no labels:
+        :meth:`predict_labels` stays unavailable); this is fine-tuning, for
+        :meth:`fit` and :meth:`fit_recordings` alike (there the ``decode``
+        option needs labels: leave it out).
     """
 
     supervised = True
@@ -177,6 +193,7 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
         signals: str = "components",
         n_jobs: int = 1,
         position_columns: str | int | None = "auto",
+        warm_start: bool = False,
     ) -> None:
         self.arch = arch
         self.width = width
@@ -209,6 +226,7 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
         self.signals = signals
         self.n_jobs = n_jobs
         self.position_columns = position_columns
+        self.warm_start = warm_start
 
     @classmethod
     def _get_test_params(cls) -> dict:
@@ -236,6 +254,33 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
             "val_fraction": 0.2,
             "threads": 1,
         }
+
+    @classmethod
+    def pretrained(cls, name: str = "general", **settings) -> NeuralSegmenter:
+        """The pretrained detector ``name`` shipped with probseg (no download), a
+        :class:`NeuralSegmenter` (whatever class this is called on).
+
+        ``"general"``: trained on :func:`probseg.corpus.general_corpus` with
+        ``features="general"`` (``docs/measured/pretrained``); it segments
+        trajectories of any channel count without training on them, and
+        :meth:`fit` / :meth:`fit_recordings` fine-tune it (it comes with
+        ``warm_start=True``). It has no label head: :meth:`predict_labels`
+        is unavailable. ``settings`` (``device``, ``epochs``, ``progress``,
+        ...) are set on it.
+
+        Raises
+        ------
+        ValueError
+            An unknown ``name``.
+        """
+        with as_file(pretrained_path(name)) as path:
+            seg = NeuralSegmenter.load(path)
+        return seg.set_params(warm_start=True, **settings)
+
+    @property
+    def any_dofs(self) -> bool:
+        """Fits and predicts on trajectories of any channel counts (``features="general"``)."""
+        return self._feature_kind() == "general"
 
     # --------------------------------------------------------------- setup
     def _validate(self) -> None:
@@ -348,8 +393,10 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
         if self._is_ensemble():
             fit_members(self, "fit", (X, boundaries, labels, dt), {"space": space})
             return
+        warm = warm_start_state(self)  # None: a fresh network (the default)
         self.members_ = []
-        self.position_columns_ = position_columns_of(self.position_columns, X[0].shape[1], space)
+        pos = None if self.any_dofs else self.position_columns
+        self.position_columns_ = position_columns_of(pos, X[0].shape[1], space)
         torch, device = torch_and_device(self.threads, self.device)
         if self.model_dt is not None and dt is None:
             raise ValueError(
@@ -367,11 +414,16 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
             self.features_ = self.features
         p = self._positions()
         raw = [features(x, step, self.features_, window, self.signals, p) for x in Xm]
-        cat = np.concatenate(raw)
-        self.feat_mean_ = cat.mean(axis=0).astype(np.float32)
-        self.feat_std_ = (cat.std(axis=0) + 1e-6).astype(np.float32)
+        if warm is None:
+            cat = np.concatenate(raw)
+            self.feat_mean_ = cat.mean(axis=0).astype(np.float32)
+            self.feat_std_ = (cat.std(axis=0) + 1e-6).astype(np.float32)
+        else:
+            self.feat_mean_, self.feat_std_ = warm["feat_mean_"], warm["feat_std_"]
         feats = [(f - self.feat_mean_) / self.feat_std_ for f in raw]
         self.classes_ = sorted({s for lab in labels for s in lab}) if labels is not None else []
+        if warm is not None:
+            self.classes_ = warm["classes_"]
         k = len(self.classes_)
         targets, classes = self._training_targets(feats, Bm, labels)
         # split
@@ -385,15 +437,18 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
         if len(val_idx) == 0:  # one trajectory: it validates itself
             val_idx = tr_idx
         torch.manual_seed(self.seed)
-        net = build_net(
-            self.arch,
-            n_features(self._feature_kind(), X[0].shape[1] - p, self.signals, p),
-            self.width,
-            self.depth,
-            self.kernel,
-            k,
-            self.dropout,
-        ).to(device)
+        net = warm["net"] if warm is not None else None
+        if net is None:
+            net = build_net(
+                self.arch,
+                n_features(self._feature_kind(), X[0].shape[1] - p, self.signals, p),
+                self.width,
+                self.depth,
+                self.kernel,
+                k,
+                self.dropout,
+            )
+        net = net.to(device)
         margin = self._margin()
         self.margin_samples_ = margin
         val_feats = [feats[i] for i in val_idx]
@@ -492,11 +547,12 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
         """Standardised features of trajectories to predict on; refuses too short ones."""
         mdt = self.model_dt_
         feats = self._standardised_features(X, dt)
+        need = NeuralSegmenter.min_length  # steps the network needs (a subclass may ask more data)
         for i, f in enumerate(feats):
-            if len(f) < self.min_length:
+            if len(f) < need:
                 raise ValueError(
                     f"X[{i}] has {len(f)} samples at the model's rate (dt={mdt}); at least "
-                    f"{self.min_length} are needed"
+                    f"{need} are needed"
                 )
         return feats
 

@@ -1,0 +1,91 @@
+"""The shipped pretrained detectors, and :class:`ZeroShotSegmenter`, the registered zero-shot one.
+
+This package holds the model files of :data:`~..general.PRETRAINED`
+(``general.npz``, written by ``python -m benchmarks.pretrain``), loaded by
+:meth:`NeuralSegmenter.pretrained`. :class:`ZeroShotSegmenter`, registered as
+``"neural_pretrained"``, makes the pretrained detector comparable with the
+others in the benchmarks: its ``fit`` and ``fit_recordings`` learn nothing
+from the data they are given, they load the shipped weights (zero-shot).
+To fine-tune the pretrained detector instead, use
+``NeuralSegmenter.pretrained()`` and its ``fit`` / ``fit_recordings``.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+from ..general import pretrained_path
+from ..segmenter import NeuralSegmenter
+
+__all__ = ["ZeroShotSegmenter"]
+
+
+@lru_cache(maxsize=4)
+def _shipped_settings(name: str) -> tuple:
+    """The settings of the shipped detector ``name`` (read once)."""
+    pretrained_path(name)  # a clear error for an unknown name
+    return tuple(sorted(NeuralSegmenter.pretrained(name).get_params().items()))
+
+
+class ZeroShotSegmenter(NeuralSegmenter):
+    """The pretrained detector ``name``, used as it is: fitting learns nothing.
+
+    ``fit`` and ``fit_recordings`` only check their input and load the
+    shipped weights, decision threshold and minimum distance; the data's
+    channel count and rate are recorded as for any segmenter, so a fitted
+    model predicts on trajectories of that channel count (the registry's
+    contract). Its network has no label head (``has_labels = False``).
+    A saved model holds the weights it was loaded with.
+
+    Parameters
+    ----------
+    name : str
+        Shipped detector (see :data:`~probseg.segmenters.neural.general.PRETRAINED`).
+    device : {"cpu", "cuda", "auto"}
+    threads : int or None
+        torch threads (None: leave torch's setting).
+    """
+
+    supervised = False
+    has_labels = False
+    any_dofs = False
+    trains_on_stitched = False
+    #: the network needs 8 steps at its rate (0.02 s): 16 samples of data at twice the rate
+    min_length = 16
+
+    def __init__(self, name: str = "general", device: str = "cpu", threads: int | None = None):
+        super().__init__(**dict(_shipped_settings(name)))
+        self.name = name
+        self.device = device
+        self.threads = threads
+        self.warm_start = False
+
+    @classmethod
+    def _get_test_params(cls) -> dict:
+        """Nothing to make small: it trains nothing."""
+        return {"threads": 1}
+
+    @classmethod
+    def _get_recovery_params(cls) -> dict:
+        """The same: the shipped detector as it is."""
+        return cls._get_test_params()
+
+    def _fit(self, X, boundaries, labels, dt) -> None:
+        """Take the shipped detector's learned state; the data are not read."""
+        src = NeuralSegmenter.pretrained(self.name)
+        for k, v in vars(src).items():
+            if k.endswith("_") and not k.startswith("_"):
+                setattr(self, k, v)
+
+    def fit_recordings(self, recordings, indices=None, dt=None, n_stitched=None):
+        """As :meth:`fit` on the recordings at ``indices``: nothing is learned from them."""
+        idx = list(range(len(recordings))) if indices is None else [int(i) for i in indices]
+        if not idx:
+            raise ValueError("fit_recordings needs at least one training recording")
+        recs = [recordings.recordings[i] for i in idx]
+        dt_use = recordings.dt if recordings.dt is not None else dt
+        return self.fit([r.data for r in recs], [r.boundaries for r in recs], dt=dt_use)
+
+    def predict_labels(self, X, dt=None):
+        """Not available: the pretrained network has no label head."""
+        raise NotImplementedError(f"{type(self).__name__} has no predict_labels (no label head)")
