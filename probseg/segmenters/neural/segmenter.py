@@ -147,8 +147,9 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
         and keeps its feature standardisation and its outputs (a network
         without a label head, as the pretrained one, learns no labels:
         :meth:`predict_labels` stays unavailable); this is fine-tuning, for
-        :meth:`fit` and :meth:`fit_recordings` alike (there the ``decode``
-        option needs labels: leave it out).
+        :meth:`fit` and :meth:`fit_recordings` alike (without a label head
+        the ``decode`` option has nothing to decode with: the peaks of the
+        probability decide).
     """
 
     supervised = True
