@@ -170,14 +170,8 @@ def seed_rows(
 
         rows.append(
             {
-                "segmenter": entry.name,
-                "spec": entry.spec,
-                "train_set": train_set,
-                "test_set": ts.name,
-                "n_test": len(ts.X),
-                "margin_s": m if margins.in_seconds else "",
+                **_row_head(entry, train_set, ts, margins, m),
                 "margin_samples": scores[0].margin if scores[0].margin is not None else "",
-                "headline": m == margins.headline,
                 "precision": mean("precision"),
                 "recall": mean("recall"),
                 "f": mean("f"),
@@ -202,6 +196,19 @@ def seed_rows(
     return rows
 
 
+def _row_head(entry, train_set, ts: TestSet, margins, m) -> dict:
+    """The columns that name a row: segmenter, sets, margin."""
+    return {
+        "segmenter": entry.name,
+        "spec": entry.spec,
+        "train_set": train_set,
+        "test_set": ts.name,
+        "n_test": len(ts.X),
+        "margin_s": m if margins.in_seconds else "",
+        "headline": m == margins.headline,
+    }
+
+
 def error_rows(entry, train_set, ts: TestSet, margins, info) -> list[dict]:
     """Rows (one per margin) of a segmenter that failed on a test set: NaN scores."""
     rows = []
@@ -209,14 +216,8 @@ def error_rows(entry, train_set, ts: TestSet, margins, info) -> list[dict]:
         rows.append(
             {
                 **{c: "" for c in CSV_COLUMNS},
-                "segmenter": entry.name,
-                "spec": entry.spec,
-                "train_set": train_set,
-                "test_set": ts.name,
-                "n_test": len(ts.X),
-                "margin_s": m if margins.in_seconds else "",
+                **_row_head(entry, train_set, ts, margins, m),
                 "margin_samples": "" if margins.in_seconds else m,
-                "headline": m == margins.headline,
                 "precision": math.nan,
                 "recall": math.nan,
                 "f": math.nan,
