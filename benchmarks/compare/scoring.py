@@ -108,6 +108,11 @@ class Result:
     errors: list = field(default_factory=list)
     notes: list = field(default_factory=list)
     margins: dict = field(default_factory=dict)  # test set -> Margins
+    #: test set name -> TestSet (the data the visual report draws)
+    test_sets: dict = field(default_factory=dict)
+    #: (test set name, segmenter name) -> {"pred": [array per trajectory],
+    #: "proba": [array per trajectory] or None}; the first seed's run
+    traces: dict = field(default_factory=dict)
 
     def add_curve(self, train_set, test_set, name, xy, in_seconds):
         self.curves.setdefault((train_set, test_set, in_seconds), {})[name] = xy

@@ -25,7 +25,9 @@ class Entry:
         return segmenter_class(self.spec)
 
     def make(self):
-        return self.cls(**self.params)
+        from probseg.segmenters.base import get_segmenter
+
+        return get_segmenter(self.spec, **self.params)
 
 
 def default_segmenters() -> list[str]:

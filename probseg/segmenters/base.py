@@ -49,6 +49,8 @@ __all__ = [
     "register",
     "get_segmenter",
     "segmenter_class",
+    "resolve_segmenter",
+    "segmenter_families",
     "available_segmenters",
     "resample",
     "select_spaced",
@@ -67,6 +69,10 @@ class NotFittedError(ValueError):
 #: (``[project.entry-points."probseg.segmenters"]`` in their ``pyproject.toml``;
 #: the classic detectors of ``baselines`` are registered this way)
 ENTRY_POINT_GROUP = "probseg.segmenters"
+#: entry-point group of segmenter *families*: ``NAME = "module:function"``
+#: makes ``NAME:Member`` a segmenter spec (for example ``aeon:HMMSegmenter``);
+#: ``function(member)`` returns ``(Segmenter subclass, fixed settings)``
+FAMILY_GROUP = "probseg.segmenter_families"
 
 # name -> "module:Class"; classes are imported on first use so that heavy
 # optional dependencies (torch, pyro, claspy) load only when needed. probseg's
@@ -123,9 +129,54 @@ def available_segmenters() -> list[str]:
     return out
 
 
+def _family(spec: str):
+    """``(function, member)`` when ``spec`` is ``FAMILY:Member`` of an installed family."""
+    prefix, colon, member = spec.partition(":")
+    if not colon or not prefix or "." in prefix:
+        return None
+    for ep in importlib.metadata.entry_points(group=FAMILY_GROUP):
+        if ep.name == prefix:
+            if not member:
+                raise KeyError(f"segmenter {spec!r}: name a member of the {prefix!r} family")
+            try:
+                return ep.load(), member
+            except ImportError as exc:
+                raise KeyError(f"segmenter {spec!r}: cannot load family {prefix!r} ({exc})") from None
+    return None
+
+
+def segmenter_families() -> list[str]:
+    """Names of the installed segmenter families (``NAME:Member`` specs)."""
+    return sorted({ep.name for ep in importlib.metadata.entry_points(group=FAMILY_GROUP)})
+
+
+def resolve_segmenter(spec: str) -> tuple[type[Segmenter], dict]:
+    """The class of a spec and the settings the spec itself fixes.
+
+    A spec is a registered name, a ``module:Class`` path, or
+    ``FAMILY:Member`` of an installed family (:data:`FAMILY_GROUP`), whose
+    member is one class with a fixed setting (``aeon:HMMSegmenter`` is
+    ``AeonSegmenter(estimator="HMMSegmenter")``).
+    """
+    fam = _family(spec) if spec not in _registry() else None
+    if fam is not None:
+        func, member = fam
+        cls, fixed = func(member)
+        if not (isinstance(cls, type) and issubclass(cls, Segmenter)):
+            raise KeyError(f"segmenter {spec!r}: the family gave {cls!r}, not a Segmenter")
+        return cls, dict(fixed)
+    return segmenter_class(spec), {}
+
+
 def segmenter_class(spec: str) -> type[Segmenter]:
-    """Resolve a registered name or a ``module:Class`` path to a Segmenter class."""
+    """Resolve a registered name, a ``module:Class`` path or a ``FAMILY:Member``
+    spec to a Segmenter class (for a family member, see :func:`resolve_segmenter`
+    for the settings the spec fixes)."""
     reg = _registry()
+    if spec not in reg:
+        fam = _family(spec)
+        if fam is not None:
+            return resolve_segmenter(spec)[0]
     path = reg.get(spec, spec)
     path = MOVED.get(path, path)
     if ":" not in path:
@@ -148,8 +199,10 @@ def segmenter_class(spec: str) -> type[Segmenter]:
 
 
 def get_segmenter(spec: str, **params) -> Segmenter:
-    """Instantiate a segmenter from a registered name or ``module:Class``."""
-    return segmenter_class(spec)(**params)
+    """Instantiate a segmenter from a registered name, ``module:Class`` or
+    ``FAMILY:Member`` (``params`` override what the spec fixes)."""
+    cls, fixed = resolve_segmenter(spec)
+    return cls(**{**fixed, **params})
 
 
 # ------------------------------------------------------------ helpers
