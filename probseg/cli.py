@@ -423,6 +423,23 @@ def _message(exc: Exception) -> str:
     return str(exc)
 
 
+#: commands that live in their own modules: each has ``add_parser(sub)`` and
+#: ``run(args) -> int``
+_COMMAND_MODULES = {"import": "probseg.mocap.cli", "plot": "probseg.plotting"}
+
+
+def _command_module(name: str):
+    import importlib
+
+    module = _COMMAND_MODULES[name]
+    try:
+        return importlib.import_module(module)
+    except ModuleNotFoundError as exc:
+        if exc.name is not None and module.startswith(exc.name):
+            return None  # not part of this installation
+        raise
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status."""
     parser = argparse.ArgumentParser(prog="probseg", description=__doc__.splitlines()[0])
@@ -431,13 +448,18 @@ def main(argv: list[str] | None = None) -> int:
     _add_library(sub)
     _add_fit(sub)
     _add_segment(sub)
-    args = parser.parse_args(argv)
     commands = {
         "generate": _cmd_generate,
         "library": _cmd_library,
         "fit": _cmd_fit,
         "segment": _cmd_segment,
     }
+    for name in _COMMAND_MODULES:
+        mod = _command_module(name)
+        if mod is not None:
+            mod.add_parser(sub)
+            commands[name] = mod.run
+    args = parser.parse_args(argv)
     try:
         if args.command in commands:
             return commands[args.command](args)
