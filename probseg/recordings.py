@@ -168,7 +168,7 @@ def write_segments(path, boundaries, labels=None, n_steps: int | None = None) ->
 # --------------------------------------------------------------------------- #
 # reading
 # --------------------------------------------------------------------------- #
-def _read_csv(path: Path, dof_names: list[str]) -> np.ndarray:
+def _read_csv(path: Path, dof_names: list[str], policy=None, dt=None) -> np.ndarray:
     """Read one recording CSV, checking its header against ``dof_names``."""
     text = path.read_text(encoding="utf-8")
     lines = text.splitlines()
@@ -195,24 +195,32 @@ def _read_csv(path: Path, dof_names: list[str]) -> np.ndarray:
             f"{path}: rows have {data.shape[1]} values but the header names "
             f"{len(dof_names)} columns"
         )
+    if policy is not None and policy.mode != "raise":
+        return policy.apply(data, dt=dt, name=str(path), columns=dof_names)
     bad = ~np.isfinite(data)
     if bad.any():
         r, c = (int(v) for v in np.argwhere(bad)[0])
         raise ValueError(
             f"{path}: non-finite value {data[r, c]} (NaN/inf) at sample {r} "
             f"(line {r + 2} of the file), column {dof_names[c]!r}; "
-            f"{int(bad.any(axis=1).sum())} row(s) affected"
+            f"{int(bad.any(axis=1).sum())} row(s) affected; load with nan='interpolate' "
+            "to fill short gaps (probseg.gaps)"
         )
     return data
 
 
-def load_recordings(path) -> RecordingSet:
+def load_recordings(path, nan: str = "raise", max_gap=None, max_gap_s=None) -> RecordingSet:
     """Read a folder of labelled recordings.
 
     Parameters
     ----------
     path : str or Path
         The folder (it holds ``meta.json``).
+    nan, max_gap, max_gap_s
+        The missing-samples policy (:mod:`probseg.gaps`): ``"raise"`` (the
+        default) refuses a CSV holding NaN/inf; ``"interpolate"`` fills gaps
+        up to ``max_gap`` samples or ``max_gap_s`` seconds (default
+        :data:`probseg.gaps.DEFAULT_MAX_GAP_S`) and refuses longer ones.
 
     Returns
     -------
@@ -229,6 +237,9 @@ def load_recordings(path) -> RecordingSet:
         ``meta.json``, a CSV or a segments file breaks the format; the
         message names the file (and for bad values the row).
     """
+    from .gaps import NanPolicy
+
+    policy = NanPolicy(nan, max_gap, max_gap_s)
     folder = Path(path)
     if not folder.exists():
         raise FileNotFoundError(f"labelled-recordings folder {folder} does not exist")
@@ -295,7 +306,7 @@ def load_recordings(path) -> RecordingSet:
         group = entry.get("group")
         if group is not None and (not isinstance(group, str) or not group):
             raise ValueError(f"{meta_path}: recordings[{name!r}].group must be a non-empty string")
-        data = _read_csv(csv_path, dof_names)
+        data = _read_csv(csv_path, dof_names, policy, dt)
         seg_path = folder / (name + SEGMENTS_SUFFIX)
         if not seg_path.is_file():
             raise ValueError(

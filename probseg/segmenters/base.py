@@ -40,7 +40,10 @@ import numpy as np
 
 from .._io import load_npz, save_npz
 from .._validation import as_boundaries, as_trajectory, as_trajectory_list, seconds_to_samples
+from ..gaps import NanPolicy
 from ..signal import peaks_to_boundaries, resample, select_spaced
+
+_RAISE = NanPolicy()
 
 __all__ = [
     "Segmenter",
@@ -141,8 +144,19 @@ def _family(spec: str):
             try:
                 return ep.load(), member
             except ImportError as exc:
-                raise KeyError(f"segmenter {spec!r}: cannot load family {prefix!r} ({exc})") from None
+                raise KeyError(
+                    f"segmenter {spec!r}: cannot load family {prefix!r} ({exc})"
+                ) from None
     return None
+
+
+def _in_family(cls_path: str) -> bool:
+    """A class path inside the module of an installed family."""
+    module = cls_path.partition(":")[0]
+    for ep in importlib.metadata.entry_points(group=FAMILY_GROUP):
+        if module.startswith(ep.value.partition(":")[0]):
+            return True
+    return False
 
 
 def segmenter_families() -> list[str]:
@@ -255,6 +269,8 @@ class Segmenter(abc.ABC):
     #: (``n_dofs_`` is then the first training trajectory's, not enforced);
     #: False (the default): every trajectory has the fitted DoF count
     any_dofs: ClassVar[bool] = False
+    #: the missing-samples policy (:meth:`set_nan_policy`; refuse by default)
+    nan_policy: NanPolicy = _RAISE
 
     # ------------------------------------------------------- parameters
     @classmethod
@@ -326,7 +342,20 @@ class Segmenter(abc.ABC):
             raise ValueError(f"dt must be a positive number of seconds or None; got {dt}")
         return X, (None if dt is None else float(dt)), boundaries, labels
 
-    def _check_X(self, X, n_dofs=None) -> list[np.ndarray]:
+    def set_nan_policy(self, nan: str = "raise", max_gap=None, max_gap_s=None) -> Segmenter:
+        """How missing samples in the input are handled (:mod:`probseg.gaps`).
+
+        ``"raise"`` (the default) refuses NaN/inf; ``"interpolate"`` fills gaps
+        up to ``max_gap`` samples or ``max_gap_s`` seconds in every trajectory
+        given to fit and predict, and refuses longer ones. Saved with the model.
+        """
+        self.nan_policy = NanPolicy(nan, max_gap, max_gap_s)
+        return self
+
+    def _check_X(self, X, n_dofs=None, dt=None) -> list[np.ndarray]:
+        policy = getattr(self, "nan_policy", _RAISE)
+        if policy.mode != "raise" and isinstance(X, Sequence | np.ndarray):
+            X = [policy.apply(x, dt=dt, name=f"X[{i}]") for i, x in enumerate(X)]
         if not self.any_dofs:
             return as_trajectory_list(X, "X", n_dofs=n_dofs, min_steps=self.min_length)
         # any channel counts: the list's checks on its head, every trajectory on its own
@@ -365,7 +394,7 @@ class Segmenter(abc.ABC):
         For subclasses that train through another entry point than ``_fit``.
         """
         X, dt, boundaries, labels = self._unpack(X, dt, boundaries, labels)
-        X = self._check_X(X)
+        X = self._check_X(X, dt=dt)
         if boundaries is not None:
             boundaries = checked_boundaries(X, boundaries)
         elif self.supervised:
@@ -485,8 +514,8 @@ class Segmenter(abc.ABC):
     def _prepare(self, X, dt):
         self._check_fitted()
         X, dt, _, _ = self._unpack(X, dt)
-        X = self._check_X(X, n_dofs=self.n_dofs_)
         dt = self.dt_ if dt is None else dt
+        X = self._check_X(X, n_dofs=self.n_dofs_, dt=dt)
         if self.dt_ is None and dt is not None:
             # fitted without a rate: nothing to compare with; use samples
             return X, None, None
@@ -634,6 +663,9 @@ class Segmenter(abc.ABC):
             "params": self.get_params(),
             "state": js,
         }
+        policy = getattr(self, "nan_policy", _RAISE)
+        if policy != _RAISE:
+            meta["nan_policy"] = policy.to_json()
         try:
             save_npz(path, arrays, meta)
         except TypeError as exc:
@@ -673,7 +705,7 @@ class Segmenter(abc.ABC):
             raise ValueError(f"{path}: saved segmenter lacks {exc}") from None
         cls_path = MOVED.get(cls_path, cls_path)
         if cls is Segmenter:
-            if cls_path not in _registry().values():
+            if cls_path not in _registry().values() and not _in_family(cls_path):
                 raise ValueError(
                     f"{path}: holds a {cls_path} which is not a registered segmenter; load it "
                     "with that class's own load()"
@@ -686,4 +718,6 @@ class Segmenter(abc.ABC):
             target = cls
         obj = target(**params)
         obj._set_state(js, arrays)
+        if "nan_policy" in meta:
+            obj.nan_policy = NanPolicy.from_json(meta["nan_policy"])
         return obj
