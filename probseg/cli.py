@@ -108,6 +108,28 @@ def _add_fit(sub) -> None:
         help="recordings folder: tasks to stitch for segmenters that train on stitched tasks "
         "(default: the segmenter's own setting)",
     )
+    _add_nan(p)
+
+
+def _add_nan(p) -> None:
+    p.add_argument(
+        "--nan",
+        choices=["raise", "interpolate"],
+        default=None,
+        help="missing samples (probseg.gaps): refuse them (default) or interpolate gaps "
+        "up to --max-gap-s",
+    )
+    p.add_argument(
+        "--max-gap-s", type=float, default=None, help="longest gap --nan interpolate fills (s)"
+    )
+
+
+def _nan_kwargs(args) -> dict:
+    if args.nan is None:
+        if args.max_gap_s is not None:
+            raise ValueError("--max-gap-s needs --nan interpolate")
+        return {}
+    return {"nan": args.nan, "max_gap_s": args.max_gap_s}
 
 
 def _add_segment(sub) -> None:
@@ -127,6 +149,7 @@ def _add_segment(sub) -> None:
     p.add_argument(
         "--overwrite", action="store_true", help="replace existing segments files or folders"
     )
+    _add_nan(p)
 
 
 def parse_settings(items) -> dict:
@@ -164,11 +187,14 @@ def _cmd_fit(args) -> int:
     check_writable(args.out)
     params = parse_settings(args.param)
     seg = get_segmenter(args.segmenter, **params)
+    nan = _nan_kwargs(args)
+    if nan:
+        seg.set_nan_policy(**nan)
     if Path(args.data).is_dir():
         # the recordings pipeline: a segmenter that trains on stitched tasks
         # (the neural detector) stitches them from a library of the
         # recordings' segments; the others fit on the recordings themselves
-        rs = resample_recordings(load_recordings(args.data))
+        rs = resample_recordings(load_recordings(args.data, **nan))
         dt, what = rs.dt, f"{len(rs)} recordings"
         t0 = time.perf_counter()
         seg.fit_recordings(rs, n_stitched=args.stitched_n)
@@ -199,7 +225,7 @@ def _cmd_fit(args) -> int:
     return 0
 
 
-def _read_trajectory(path: Path):
+def _read_trajectory(path: Path, nan=None, dt=None):
     """A ``(T, D)`` trajectory from a CSV (header row of DoF names), .npy or one-array .npz."""
     import csv
 
@@ -244,6 +270,10 @@ def _read_trajectory(path: Path):
             f"{path}: unknown input type {path.suffix!r}; give a .csv (header row of DoF "
             "names), .npy or .npz trajectory, a folder of labelled recordings or a data set"
         )
+    if nan:
+        from .gaps import apply_nan_policy
+
+        data = apply_nan_policy(data, dt=dt, name=str(path), **nan)
     return as_trajectory(data, str(path))
 
 
@@ -287,12 +317,15 @@ def _cmd_segment(args) -> int:
         raise FileNotFoundError(f"--model {args.model}: no such file")
     loader = Segmenter if args.cls is None else segmenter_class(args.cls)
     model = loader.load(model_path)
+    nan = _nan_kwargs(args)
+    if nan:
+        model.set_nan_policy(**nan)
     src = Path(args.input)
     if not src.exists():
         raise FileNotFoundError(f"input {args.input}: no such file or folder")
     written = []
     if src.is_dir():
-        recset = load_recordings(src)
+        recset = load_recordings(src, **nan)
         out = Path(args.out) if args.out else src.parent / f"{src.name}-segmented"
         if out.resolve() == src.resolve():
             raise ValueError(
@@ -345,9 +378,9 @@ def _cmd_segment(args) -> int:
         pred.save(path)
         written.append({"name": src.stem, "n_tasks": len(X), "file": str(path), "dt": dt})
     else:
-        x = _read_trajectory(src)
-        _check_width(model, x.shape[1], src)
         dt = args.dt if args.dt is not None else model.dt_
+        x = _read_trajectory(src, nan, dt)
+        _check_width(model, x.shape[1], src)
         bounds, labels = _predict_one(model, [x], dt)
         out_dir = Path(args.out) if args.out else src.parent
         out_dir.mkdir(parents=True, exist_ok=True)

@@ -158,3 +158,22 @@ def test_load_recordings_refuses_a_gap_by_default_and_fills_it_when_told(tmp_pat
     np.testing.assert_allclose(got[40:43, 1], exp, atol=1e-9)
     with pytest.raises(ValueError, match=r"rec0\.csv: a gap of column 1 \('y'\) from sample 40"):
         load_recordings(folder, nan="interpolate", max_gap=2)
+
+
+def test_cli_segment_refuses_a_gap_by_default_and_interpolates_when_told(tmp_path, capsys):
+    from probseg.cli import main
+
+    rng = np.random.default_rng(3)
+    X = [_signal(rng) for _ in range(2)]
+    model = tmp_path / "zvc.npz"
+    get_segmenter("zvc").fit(X, [np.array([200, 240])] * 2, dt=0.01).save(model)
+    x = X[0].copy()
+    x[50:53, 0] = np.nan
+    csv = tmp_path / "run.csv"
+    np.savetxt(csv, x, delimiter=",", header="x,y,z", comments="")
+    assert main(["segment", "--model", str(model), str(csv)]) == 2
+    assert "run.csv" in capsys.readouterr().err
+    assert main(["segment", "--model", str(model), str(csv), "--nan", "interpolate"]) == 0
+    assert (tmp_path / "run.segments.json").is_file()
+    assert main(["segment", "--model", str(model), str(csv), "--max-gap-s", "0.1"]) == 2
+    assert "--max-gap-s needs --nan interpolate" in capsys.readouterr().err
