@@ -26,7 +26,11 @@ the architecture. probseg's detector, :class:`NeuralSegmenter`:
   network after Bai, Kolter and Koltun (2018) and Lea et al. (2017); or
   ``"bigru"``, a bidirectional GRU (Cho et al. 2014). Both see
   context on both sides of a boundary and handle variable lengths with a
-  mask over padding.
+  mask over padding. A trajectory shorter than the receptive field is
+  segmented all the same (the convolutions pad it); one shorter than
+  ``min_length`` samples at the model's rate is refused, naming it.
+  Missing samples follow :mod:`probseg.gaps` (refused unless
+  :meth:`~probseg.segmenters.base.Segmenter.set_nan_policy` says otherwise).
 * **Targets and loss** (:mod:`.training`): boundaries are rare events, so
   the target is the boundary indicator smoothed with a Gaussian of
   ``target_sigma`` samples and the loss is a binary cross-entropy whose
