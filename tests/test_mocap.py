@@ -1,0 +1,260 @@
+"""probseg.mocap: C3D, BVH and AMC/ASF readers and the import into a recordings folder.
+
+Every file is written by the test itself: C3D with ``c3d.Writer`` (the
+package's own writer is the reference for the reader), BVH and ASF/AMC by
+hand. Forward kinematics is checked against hand-computed positions and
+against ``scipy.spatial.transform.Rotation``.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from probseg.mocap import parse_bvh, read_bvh, read_c3d
+from probseg.mocap.bvh import joint_positions
+from probseg.mocap.c3d import c3d_info
+
+
+# --------------------------------------------------------------------------- #
+# C3D
+# --------------------------------------------------------------------------- #
+def write_c3d(path, labels, xyz, rate=120.0, scale=-1.0, residual=None):
+    """Write ``xyz`` (T, M, 3) with ``c3d.Writer``; NaN rows are marked invalid (residual -1)."""
+    import c3d
+
+    writer = c3d.Writer(point_rate=rate, point_scale=scale)
+    writer.set_point_labels(labels)
+    frames = []
+    for t in range(xyz.shape[0]):
+        p = np.zeros((len(labels), 5), np.float32)
+        p[:, :3] = np.nan_to_num(xyz[t], nan=0.0)
+        p[:, 3] = 1.0 if residual is None else residual[t]
+        p[np.isnan(xyz[t]).any(axis=1), 3] = -1.0
+        frames.append((p, np.zeros((0, 0))))
+    writer.add_frames(frames)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with open(path, "wb") as fh:
+            writer.write(fh)
+    return path
+
+
+def marker_motion(n=30, m=3, seed=0):
+    rng = np.random.default_rng(seed)
+    t = np.arange(n)[:, None, None]
+    return (100.0 * rng.standard_normal((1, m, 3)) + 2.5 * t).astype(np.float32).astype(float)
+
+
+def test_c3d_positions_rate_and_marker_gap(tmp_path):
+    xyz = marker_motion()
+    with_gap = xyz.copy()
+    with_gap[10:14, 1] = np.nan  # marker 1 drops out for 4 frames
+    path = write_c3d(tmp_path / "walk.c3d", ["LASI", "RASI", "LKNE"], with_gap, rate=120.0)
+    data, columns, dt = read_c3d(path)
+    assert columns == [f"{m}_{a}" for m in ("LASI", "RASI", "LKNE") for a in "xyz"]
+    assert dt == pytest.approx(1 / 120.0, rel=1e-12)
+    assert data.shape == (30, 9)
+    gap = np.isnan(data)
+    assert gap[10:14, 3:6].all() and gap.sum() == 12  # exactly the gap, all three axes
+    np.testing.assert_array_equal(data[~gap], xyz.reshape(30, 9)[~gap])
+    # a subset, in the order asked for
+    sub, cols, _ = read_c3d(path, markers=["LKNE", "LASI"])
+    assert cols == ["LKNE_x", "LKNE_y", "LKNE_z", "LASI_x", "LASI_y", "LASI_z"]
+    np.testing.assert_array_equal(sub, data[:, [6, 7, 8, 0, 1, 2]])
+    info = c3d_info(path)
+    assert info["n_frames"] == 30 and info["labels"] == ["LASI", "RASI", "LKNE"]
+
+
+def test_c3d_nan_coordinates_and_integer_format(tmp_path):
+    # coordinates that are NaN with a valid residual: the c3d package flags them itself
+    xyz = marker_motion(n=8, m=2)
+    path = tmp_path / "nan.c3d"
+    import c3d
+
+    writer = c3d.Writer(point_rate=100.0)
+    writer.set_point_labels(["A", "B"])
+    frames = []
+    for t in range(8):
+        p = np.zeros((2, 5), np.float32)
+        p[:, :3] = xyz[t]
+        p[:, 3] = 2.0
+        if t == 3:
+            p[0, :3] = np.nan
+        frames.append((p, np.zeros((0, 0))))
+    writer.add_frames(frames)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        with open(path, "wb") as fh:
+            writer.write(fh)
+    data, _, dt = read_c3d(path)
+    assert dt == pytest.approx(0.01)
+    assert np.isnan(data[3, :3]).all() and np.isnan(data).sum() == 3
+    # integer storage with POINT:SCALE 0.5: the reader returns the scaled values
+    pos = np.round(marker_motion(n=6, m=2, seed=1) * 2) / 2
+    ipath = write_c3d(tmp_path / "int.c3d", ["A", "B"], pos, rate=50.0, scale=0.5)
+    idata, _, idt = read_c3d(ipath)
+    assert idt == pytest.approx(0.02)
+    np.testing.assert_allclose(idata, pos.reshape(6, 6), atol=1e-9)
+
+
+def test_c3d_subject_prefix_and_errors(tmp_path):
+    xyz = marker_motion(n=5, m=2)
+    path = write_c3d(tmp_path / "subj.c3d", ["Anna:LASI", "Anna:RASI"], xyz)
+    data, cols, _ = read_c3d(path, markers=["RASI"])
+    assert cols == ["RASI_x", "RASI_y", "RASI_z"]
+    np.testing.assert_array_equal(data, xyz[:, 1])
+    with pytest.raises(ValueError, match=r"subj\.c3d.*no marker 'LKNE'.*Anna:LASI.*Anna:RASI"):
+        read_c3d(path, markers=["LKNE"])
+    # truncated: the header promises more frames than the data hold
+    raw = path.read_bytes()
+    (tmp_path / "cut.c3d").write_bytes(raw[:-512])
+    with pytest.raises(ValueError, match=r"cut\.c3d.*truncated"):
+        read_c3d(tmp_path / "cut.c3d")
+    (tmp_path / "junk.c3d").write_bytes(bytes(range(256)) * 4)
+    with pytest.raises(ValueError, match=r"junk\.c3d.*not a readable C3D"):
+        read_c3d(tmp_path / "junk.c3d")
+    (tmp_path / "tiny.c3d").write_bytes(b"abc")
+    with pytest.raises(ValueError, match=r"tiny\.c3d.*not a readable C3D"):
+        read_c3d(tmp_path / "tiny.c3d")
+    with pytest.raises(FileNotFoundError, match="none.c3d"):
+        read_c3d(tmp_path / "none.c3d")
+
+
+# --------------------------------------------------------------------------- #
+# BVH
+# --------------------------------------------------------------------------- #
+CHAIN_BVH = """HIERARCHY
+ROOT Hips
+{{
+  OFFSET 0 0 0
+  CHANNELS 6 Xposition Yposition Zposition {root_order}
+  JOINT Arm
+  {{
+    OFFSET 10 0 0
+    CHANNELS 3 {arm_order}
+    End Site
+    {{
+      OFFSET 5 0 0
+    }}
+  }}
+}}
+MOTION
+Frames: {n}
+Frame Time: 0.0083333333
+{rows}
+"""
+
+
+def write_bvh(path, rows, root_order="Zrotation Xrotation Yrotation", arm_order=None):
+    arm_order = arm_order or root_order
+    text = CHAIN_BVH.format(
+        root_order=root_order,
+        arm_order=arm_order,
+        n=len(rows),
+        rows="\n".join(" ".join(repr(float(v)) for v in r) for r in rows),
+    )
+    path.write_text(text)
+    return path
+
+
+def test_bvh_channels_exact_and_radians(tmp_path):
+    rows = [[1, 2, 3, 10, 20, 30, 40, 50, 60], [0, 0, 0, -90.5, 0, 0, 0, 0, 12.25]]
+    path = write_bvh(tmp_path / "chain.bvh", rows)
+    data, columns, dt = read_bvh(path)
+    assert dt == 0.0083333333
+    assert columns == [
+        "Hips_Xposition",
+        "Hips_Yposition",
+        "Hips_Zposition",
+        "Hips_Zrotation",
+        "Hips_Xrotation",
+        "Hips_Yrotation",
+        "Arm_Zrotation",
+        "Arm_Xrotation",
+        "Arm_Yrotation",
+    ]
+    np.testing.assert_array_equal(data, np.array(rows, float))
+    arm, cols, _ = read_bvh(path, joints=["Arm"], angle_units="rad")
+    assert cols == ["Arm_Zrotation", "Arm_Xrotation", "Arm_Yrotation"]
+    np.testing.assert_allclose(arm, np.deg2rad(np.array(rows, float)[:, 6:]), rtol=1e-15)
+    # radians leave the root's positions alone
+    both, _, _ = read_bvh(path, joints=["Hips"], angle_units="rad")
+    np.testing.assert_array_equal(both[:, :3], np.array(rows, float)[:, :3])
+    bvh = parse_bvh(path)
+    assert [j.name for j in bvh.joints] == ["Hips", "Arm", "Arm_End"]
+    assert bvh.joints[1].parent == 0 and bvh.joints[2].end_site
+
+
+def test_bvh_forward_kinematics_hand_computed(tmp_path):
+    # 2-link chain along x: root at (1, 2, 3), link 10 then 5 long
+    rows = [
+        [1, 2, 3, 0, 0, 0, 0, 0, 0],  # straight: arm at (11, 2, 3), tip at (16, 2, 3)
+        [1, 2, 3, 90, 0, 0, 0, 0, 0],  # root turned 90 deg about z: the chain points along +y
+        [0, 0, 0, 0, 0, 0, 90, 0, 0],  # only the arm turned: tip at (10, 5, 0)
+        [0, 0, 0, 0, 0, 90, 0, 0, 0],  # root about y by 90 deg: x goes to -z
+    ]
+    path = write_bvh(tmp_path / "chain.bvh", rows)
+    data, columns, _ = read_bvh(path, joints=["Hips", "Arm", "Arm_End"], positions=True)
+    assert columns[:3] == ["Hips_x", "Hips_y", "Hips_z"] and columns[-1] == "Arm_End_z"
+    expected = np.array(
+        [
+            [[1, 2, 3], [11, 2, 3], [16, 2, 3]],
+            [[1, 2, 3], [1, 12, 3], [1, 17, 3]],
+            [[0, 0, 0], [10, 0, 0], [10, 5, 0]],
+            [[0, 0, 0], [0, 0, -10], [0, 0, -15]],
+        ],
+        float,
+    )
+    np.testing.assert_allclose(data.reshape(4, 3, 3), expected, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    "root_order,arm_order",
+    [
+        ("Zrotation Xrotation Yrotation", "Zrotation Xrotation Yrotation"),
+        ("Yrotation Xrotation Zrotation", "Xrotation Zrotation Yrotation"),
+    ],
+)
+def test_bvh_forward_kinematics_matches_scipy(tmp_path, root_order, arm_order):
+    rng = np.random.default_rng(3)
+    rows = np.column_stack([rng.normal(0, 5, (6, 3)), rng.uniform(-180, 180, (6, 6))])
+    path = write_bvh(tmp_path / "r.bvh", rows.tolist(), root_order, arm_order)
+    pos, names = joint_positions(parse_bvh(path), ["Arm", "Arm_End"])
+    seq_root = "".join(c[0] for c in root_order.split())  # upper case: intrinsic axes
+    seq_arm = "".join(c[0] for c in arm_order.split())
+    for f, row in enumerate(rows):
+        r_root = Rotation.from_euler(seq_root, row[3:6], degrees=True)
+        r_arm = Rotation.from_euler(seq_arm, row[6:9], degrees=True)
+        arm = row[:3] + r_root.apply([10.0, 0.0, 0.0])
+        tip = arm + (r_root * r_arm).apply([5.0, 0.0, 0.0])
+        np.testing.assert_allclose(pos[f], [arm, tip], atol=1e-10)
+    assert names == ["Arm", "Arm_End"]
+
+
+def test_bvh_errors(tmp_path):
+    good = write_bvh(tmp_path / "g.bvh", [[0] * 9, [1] * 9])
+    with pytest.raises(ValueError, match=r"g\.bvh.*no joint 'Leg'.*Hips.*Arm"):
+        read_bvh(good, joints=["Leg"])
+    with pytest.raises(ValueError, match=r"g\.bvh.*no joint 'Leg'"):
+        read_bvh(good, joints=["Leg"], positions=True)
+    with pytest.raises(ValueError, match=r"Arm_End.*no channels"):
+        read_bvh(good, joints=["Arm_End"])
+    text = good.read_text()
+    cases = {
+        "truncated": (text.rsplit("\n", 2)[0] + "\n", r"Frames: 2.*1 frame line.*truncated"),
+        "short_row": (text.replace("1.0 1.0 1.0 1.0", "1.0 1.0 1.0"), r"line \d+ \(frame 1\)"),
+        "channel": (text.replace("Zrotation Xrotation", "Zrotation Qrotation", 1), "Qrotation"),
+        "no_motion": (text.split("MOTION")[0], "no MOTION"),
+        "braces": (text.replace("End Site", "End Sight"), r"line \d+.*expected 'Site'"),
+        "not_bvh": ("hello\n", "not a BVH"),
+    }
+    for name, (body, pattern) in cases.items():
+        p = tmp_path / f"{name}.bvh"
+        p.write_text(body)
+        with pytest.raises(ValueError, match=pattern) as info:
+            read_bvh(p)
+        assert p.name in str(info.value)
