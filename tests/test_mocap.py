@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from probseg.mocap import parse_bvh, read_bvh, read_c3d
+from probseg.mocap import parse_asf, parse_bvh, read_amc, read_bvh, read_c3d
 from probseg.mocap.bvh import joint_positions
 from probseg.mocap.c3d import c3d_info
 
@@ -258,3 +258,153 @@ def test_bvh_errors(tmp_path):
         with pytest.raises(ValueError, match=pattern) as info:
             read_bvh(p)
         assert p.name in str(info.value)
+
+
+# --------------------------------------------------------------------------- #
+# ASF / AMC
+# --------------------------------------------------------------------------- #
+ASF_TEXT = """# a tiny skeleton
+:version 1.10
+:name tiny
+:units
+  mass 1.0
+  length 0.45
+  angle deg
+:documentation
+  written by the test
+:root
+   order TX TY TZ RX RY RZ
+   axis XYZ
+   position 0 0 0
+   orientation 0 0 0
+:bonedata
+  begin
+     id 1
+     name lhipjoint
+     direction 0.69 -0.65 0.31
+     length 2.4
+     axis 0 0 0  XYZ
+  end
+  begin
+     id 2
+     name lfemur
+     direction 0.34 -0.94 0
+     length 7.17
+     axis 0 0 20  XYZ
+    dof rx ry rz
+    limits (-160.0 20.0)
+           (-70.0 70.0)
+           (-60.0 70.0)
+  end
+  begin
+     id 3
+     name ltibia
+     direction 0.34 -0.94 0
+     length 7.6
+     axis 0 0 20  XYZ
+    dof rx
+    limits (-10.0 170.0)
+  end
+:hierarchy
+  begin
+    root lhipjoint
+    lhipjoint lfemur
+    lfemur ltibia
+  end
+"""
+
+AMC_FRAMES = [
+    ([9.5, 17.25, -17.0, -2.0, -7.5, -3.25], [-20.5, 3.5, 7.0], [30.0]),
+    ([9.75, 17.5, -17.25, -2.5, -7.25, -3.0], [-21.0, 3.25, 7.5], [31.5]),
+    ([10.0, 17.75, -17.5, -3.0, -7.0, -2.75], [-21.5, 3.0, 8.0], [33.0]),
+]
+
+
+def write_asf_amc(folder, frames=AMC_FRAMES, first=1, stem="07_01", header=":DEGREES"):
+    asf = folder / "07.asf"
+    asf.write_text(ASF_TEXT)
+    lines = ["#!OML:ASF 07.asf", ":FULLY-SPECIFIED", header]
+    for k, (root, femur, tibia) in enumerate(frames):
+        lines.append(str(first + k))
+        lines.append("root " + " ".join(map(str, root)))
+        lines.append("lfemur " + " ".join(map(str, femur)))
+        lines.append("ltibia " + " ".join(map(str, tibia)))
+    amc = folder / f"{stem}.amc"
+    amc.write_text("\n".join(lines) + "\n")
+    return asf, amc
+
+
+def test_asf_skeleton_parsed(tmp_path):
+    asf, _ = write_asf_amc(tmp_path)
+    sk = parse_asf(asf)
+    assert list(sk.bones) == ["root", "lhipjoint", "lfemur", "ltibia"]
+    assert sk.units == {"mass": 1.0, "length": 0.45, "angle": "deg"} and sk.name == "tiny"
+    assert sk.bones["root"].dof == ["tx", "ty", "tz", "rx", "ry", "rz"]
+    assert sk.bones["lhipjoint"].dof == [] and sk.bones["ltibia"].dof == ["rx"]
+    assert sk.bones["lfemur"].limits == [(-160.0, 20.0), (-70.0, 70.0), (-60.0, 70.0)]
+    np.testing.assert_array_equal(sk.bones["lfemur"].axis, [0, 0, 20])
+    assert sk.bones["lfemur"].length == 7.17 and sk.bones["lfemur"].id == 2
+    assert sk.parents == {"lhipjoint": "root", "lfemur": "lhipjoint", "ltibia": "lfemur"}
+
+
+def test_amc_angles_rate_and_units(tmp_path):
+    asf, amc = write_asf_amc(tmp_path)
+    data, columns, dt = read_amc(amc, asf)
+    assert columns == [
+        *(f"root_{d}" for d in ("tx", "ty", "tz", "rx", "ry", "rz")),
+        "lfemur_rx",
+        "lfemur_ry",
+        "lfemur_rz",
+        "ltibia_rx",
+    ]
+    expected = np.array([r + f + t for r, f, t in AMC_FRAMES])
+    np.testing.assert_array_equal(data, expected)
+    assert dt == 1 / 120.0  # the CMU rate by default
+    sub, cols, dt60 = read_amc(amc, asf, joints=["ltibia", "root"], rate=60)
+    assert cols == ["ltibia_rx", "root_tx", "root_ty", "root_tz", "root_rx", "root_ry", "root_rz"]
+    np.testing.assert_array_equal(sub, expected[:, [9, 0, 1, 2, 3, 4, 5]])
+    assert dt60 == 1 / 60
+    rad, _, _ = read_amc(amc, asf, angle_units="rad")
+    np.testing.assert_array_equal(rad[:, :3], expected[:, :3])  # translations untouched
+    np.testing.assert_allclose(rad[:, 3:], np.deg2rad(expected[:, 3:]), rtol=1e-15)
+    # an AMC that says :RADIANS is read in radians, and converted to degrees on request
+    _, amc_rad = write_asf_amc(tmp_path, stem="rad", header=":RADIANS")
+    deg, _, _ = read_amc(amc_rad, asf, angle_units="deg")
+    np.testing.assert_allclose(deg[:, 3:], np.rad2deg(expected[:, 3:]), rtol=1e-15)
+
+
+def test_amc_errors(tmp_path):
+    asf, amc = write_asf_amc(tmp_path)
+    with pytest.raises(ValueError, match=r"07_01\.amc.*no bone 'rhumerus'.*lfemur"):
+        read_amc(amc, asf, joints=["rhumerus"])
+    with pytest.raises(ValueError, match=r"'lhipjoint' has no degrees of freedom"):
+        read_amc(amc, asf, joints=["lhipjoint"])
+    with pytest.raises(ValueError, match="rate must be a positive"):
+        read_amc(amc, asf, rate=0)
+    text = amc.read_text()
+    cases = {
+        "truncated": (text.rsplit("ltibia", 1)[0], r"frame 3 \(the last frame: truncated"),
+        "count": (
+            text.replace("ltibia 30.0", "ltibia 30.0 1.0"),
+            r"line 7 \(frame 1\).*2 value.*need 1",
+        ),
+        "unknown": (text.replace("ltibia 31.5", "lfoot 31.5"), r"line \d+: bone 'lfoot' is not"),
+        "order": (text.replace("\n2\n", "\n5\n"), "frame 5 follows frame 1"),
+        "empty": ("# nothing\n", "no frames"),
+    }
+    for name, (body, pattern) in cases.items():
+        p = tmp_path / f"{name}.amc"
+        p.write_text(body)
+        with pytest.raises(ValueError, match=pattern) as info:
+            read_amc(p, asf)
+        assert p.name in str(info.value)
+    bad_asf = tmp_path / "bad.asf"
+    bad_asf.write_text(ASF_TEXT.split(":hierarchy")[0])
+    with pytest.raises(ValueError, match=r"bad\.asf.*no :hierarchy"):
+        parse_asf(bad_asf)
+    bad_asf.write_text(ASF_TEXT.replace("lfemur ltibia", "lfemur lknee"))
+    with pytest.raises(ValueError, match=r"bad\.asf: line \d+.*unknown bone 'lknee'"):
+        parse_asf(bad_asf)
+    bad_asf.write_text(ASF_TEXT.replace("(-10.0 170.0)", ""))
+    with pytest.raises(ValueError, match=r"'ltibia' has 1 dof but 0 limits"):
+        parse_asf(bad_asf)

@@ -18,7 +18,16 @@ Readers
     joint angles of a CMU AMC file with its ASF skeleton (``BONE_rx``, ...).
 """
 
+from probseg.mocap.amc import parse_amc, parse_asf, read_amc
 from probseg.mocap.bvh import parse_bvh, read_bvh
 from probseg.mocap.c3d import c3d_info, read_c3d
 
-__all__ = ["read_c3d", "c3d_info", "read_bvh", "parse_bvh"]
+__all__ = [
+    "read_c3d",
+    "c3d_info",
+    "read_bvh",
+    "parse_bvh",
+    "read_amc",
+    "parse_asf",
+    "parse_amc",
+]
