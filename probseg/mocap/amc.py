@@ -3,14 +3,10 @@
 An ASF file describes a skeleton::
 
     :units
-      mass 1.0
-      length 0.45
-      angle deg
+      mass 1.0  length 0.45  angle deg      (one per line in the file)
     :root
       order TX TY TZ RX RY RZ
       axis XYZ
-      position 0 0 0
-      orientation 0 0 0
     :bonedata
       begin
         id 1
@@ -19,9 +15,7 @@ An ASF file describes a skeleton::
         length 7.17
         axis 0 0 20 XYZ
         dof rx ry rz
-        limits (-160.0 20.0)
-               (-70.0 70.0)
-               (-60.0 70.0)
+        limits (-160.0 20.0) (-70.0 70.0) (-60.0 70.0)
       end
     :hierarchy
       begin
@@ -81,16 +75,10 @@ class ASFBone:
 class ASFSkeleton:
     """A parsed ASF file.
 
-    Attributes
-    ----------
-    bones : dict of str to ASFBone
-        ``"root"`` first (its ``dof`` from ``:root order``), then the
-        bones of ``:bonedata`` in the file's order.
-    units : dict
-        ``mass``, ``length`` (numbers) and ``angle`` (``"deg"``/``"rad"``).
-    parents : dict of str to str
-        The parent of every bone but the root.
-    path : Path or None
+    ``bones`` holds ``"root"`` first (its ``dof`` from ``:root order``), then
+    the bones of ``:bonedata`` in the file's order; ``units`` the ``mass`` and
+    ``length`` factors and the ``angle`` unit (``"deg"`` or ``"rad"``);
+    ``parents`` the parent of every bone but the root.
     """
 
     bones: dict[str, ASFBone]
@@ -99,25 +87,14 @@ class ASFSkeleton:
     name: str = ""
     path: Path | None = None
 
-    def bone(self, name: str) -> ASFBone:
-        if name not in self.bones:
-            raise ValueError(
-                f"{self.path or 'ASF skeleton'}: no bone {name!r}; the skeleton has "
-                f"{list(self.bones)}"
-            )
-        return self.bones[name]
-
 
 def _lines(path: Path, kind: str) -> list[tuple[int, str]]:
     if not path.exists():
         raise FileNotFoundError(f"{path}: {kind} file does not exist")
     try:
         text = path.read_text(encoding="utf-8-sig")
-    except UnicodeDecodeError:
-        try:
-            text = path.read_text(encoding="latin-1")
-        except OSError as exc:
-            raise ValueError(f"{path}: cannot read the {kind} file: {exc}") from None
+    except UnicodeDecodeError:  # Windows-era files
+        text = path.read_text(encoding="latin-1")
     return [
         (no, line.strip())
         for no, line in enumerate(text.splitlines(), 1)
@@ -163,9 +140,7 @@ def _parse_bone(path: Path, block: list[tuple[int, str]]) -> ASFBone:
             bone.dof = [d.lower() for d in rest]
         elif key == "limits":
             limit_text, limit_line = " ".join(rest), no
-        elif key == "bodymass" or key == "cofmass":
-            pass  # optional ASF fields probseg does not use
-        else:
+        elif key not in ("bodymass", "cofmass"):  # optional fields probseg does not use
             raise ValueError(f"{path}: line {no}: unknown bone field {key!r}")
     if not bone.name:
         raise ValueError(f"{path}: line {block[0][0] - 1}: a bone without a name")
@@ -228,12 +203,8 @@ def parse_asf(path) -> ASFSkeleton:
             if bad:
                 raise ValueError(f"{path}: line {no}: unknown root order {bad}")
             root.dof = [d.lower() for d in rest]
-        elif key == "axis":
+        elif key == "axis":  # position and orientation are not needed for angles
             root.axis_order = rest[0].upper() if rest else "XYZ"
-        elif key == "position":
-            root.direction = _floats(path, no, rest, 3, "root position")
-        elif key == "orientation":
-            root.axis = _floats(path, no, rest, 3, "root orientation")
     bones = {"root": root}
     block = None
     for no, line in sections["bonedata"]:
@@ -272,7 +243,7 @@ def parse_asf(path) -> ASFSkeleton:
     orphans = [b for b in bones if b != "root" and b not in parents]
     if orphans:
         raise ValueError(f"{path}: bones without a parent in :hierarchy: {orphans}")
-    name = sections.get("name", [(0, "")])[0][1] if sections.get("name") else ""
+    name = sections["name"][0][1] if sections.get("name") else ""
     return ASFSkeleton(bones, units, parents, name, path)
 
 
@@ -347,9 +318,8 @@ def parse_amc(path, skeleton: ASFSkeleton) -> tuple[np.ndarray, dict[str, np.nda
                 f"{path}: frame {frames[k]}{last} lists bones {list(row)}, the first frame "
                 f"{names}; missing {missing}, extra {extra}"
             )
-    values = {b: np.array([row[b] for row in rows], dtype=np.float64) for b in names}
-    for b in names:
-        values[b] = values[b].reshape(len(rows), len(skeleton.bones[b].dof))
+    shape = {b: (len(rows), len(skeleton.bones[b].dof)) for b in names}
+    values = {b: np.array([row[b] for row in rows], float).reshape(shape[b]) for b in names}
     return np.array(frames, dtype=np.int64), values, angle
 
 
@@ -390,10 +360,10 @@ def read_amc(
     if angle_units not in (None, "deg", "rad"):
         raise ValueError(f"angle_units must be None, 'deg' or 'rad'; got {angle_units!r}")
     rate = CMU_RATE if rate is None else rate
-    if isinstance(rate, bool) or not isinstance(rate, numbers.Real) or not math.isfinite(rate):
+    if isinstance(rate, bool) or not isinstance(rate, numbers.Real) or not rate > 0:
         raise ValueError(f"rate must be a positive number of frames per second; got {rate!r}")
-    if rate <= 0:
-        raise ValueError(f"rate must be a positive number of frames per second; got {rate!r}")
+    if not math.isfinite(rate):
+        raise ValueError(f"rate must be finite; got {rate!r}")
     skeleton = asf if isinstance(asf, ASFSkeleton) else parse_asf(asf)
     _frames, values, unit = parse_amc(path, skeleton)
     if joints is None:

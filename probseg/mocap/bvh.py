@@ -4,24 +4,17 @@ A BVH file has two sections::
 
     HIERARCHY
     ROOT Hips
-    {
-      OFFSET 0 0 0
+    { OFFSET 0 0 0
       CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation
       JOINT Chest
-      {
-        OFFSET 0 10 0
+      { OFFSET 0 10 0
         CHANNELS 3 Zrotation Xrotation Yrotation
-        End Site
-        {
-          OFFSET 0 5 0
-        }
-      }
-    }
+        End Site { OFFSET 0 5 0 } } }
     MOTION
     Frames: 2
     Frame Time: 0.0083333
     0 0 0 0 0 0 0 0 0
-    ...
+    1 2 3 90 0 0 0 0 0
 
 Every frame line holds the values of all channels, joint by joint in the
 order of the hierarchy. Rotations are in degrees. :func:`read_bvh` returns
@@ -58,18 +51,10 @@ _CANON = {c.lower(): c for c in CHANNEL_NAMES}
 class BVHJoint:
     """One joint (or end site) of a BVH skeleton.
 
-    Attributes
-    ----------
-    name : str
-    parent : int
-        Index of the parent joint in :attr:`BVH.joints`; -1 for the root.
-    offset : ndarray, shape (3,)
-    channels : list of str
-        Canonical channel names (``"Zrotation"``, ...) in the file's order.
-    first_channel : int
-        Column of the joint's first channel in :attr:`BVH.motion`.
-    end_site : bool
-        An ``End Site`` (no channels).
+    ``parent`` is the index of the parent in :attr:`BVH.joints` (-1 for the
+    root), ``channels`` the canonical channel names (``"Zrotation"``) in the
+    file's order, ``first_channel`` the column of the first one in
+    :attr:`BVH.motion`; an ``end_site`` has no channels.
     """
 
     name: str
