@@ -31,6 +31,7 @@ from benchmarks.compare.report import (
 )
 from benchmarks.compare.scoring import HEADLINE_MARGIN_S, Result
 from benchmarks.compare.segmenters import Entry, parse_params, resolve_segmenters
+from benchmarks.compare.visual import write_report
 
 #: default sizes of the generated training and test sets (tasks per regime)
 DEFAULT_N_TRAIN = 500
@@ -139,6 +140,16 @@ def build_parser(description: str | None = None) -> argparse.ArgumentParser:
     ap.add_argument(
         "--preview", action="store_true", help="only write the data-set summary and preview plot"
     )
+    ap.add_argument(
+        "--no-report", action="store_true", help="no visual report (OUT/report.html and figures)"
+    )
+    ap.add_argument(
+        "--report-max",
+        type=int,
+        default=6,
+        metavar="N",
+        help="visual report: trajectories drawn per test set at most (evenly spaced)",
+    )
     return ap
 
 
@@ -156,6 +167,8 @@ def main(argv=None, description: str | None = None) -> int:
     try:
         if args.n_train < 1 or args.n_test < 0:
             raise ValueError("--n-train must be >= 1 and --n-test >= 0")
+        if args.report_max < 0:
+            raise ValueError(f"--report-max must be >= 0; got {args.report_max}")
         if args.preview:
             return preview(args, out)
         specs = resolve_segmenters(args.segmenters)
@@ -199,6 +212,8 @@ def main(argv=None, description: str | None = None) -> int:
     write_csv(result.rows, out / "compare.csv")
     write_md(args, argv, header, body, result, seconds, out / "compare.md")
     plot_curves(result, out / "compare_f_vs_margin.png", args.margin)
+    if not args.no_report:
+        print(f"visual report: {write_report(result, out, max_per_set=args.report_max)}")
     if args.real_suite:
         suite_header, suite_body = suite_table(result, args.margin)
         print()
