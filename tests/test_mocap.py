@@ -8,15 +8,27 @@ against ``scipy.spatial.transform.Rotation``.
 
 from __future__ import annotations
 
+import csv
+import json
 import warnings
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from probseg.mocap import parse_asf, parse_bvh, read_amc, read_bvh, read_c3d
+from probseg.mocap import (
+    find_labels,
+    import_files,
+    parse_asf,
+    parse_bvh,
+    read_amc,
+    read_bvh,
+    read_c3d,
+    read_labels,
+)
 from probseg.mocap.bvh import joint_positions
 from probseg.mocap.c3d import c3d_info
+from probseg.recordings import load_recordings
 
 
 # --------------------------------------------------------------------------- #
@@ -408,3 +420,231 @@ def test_amc_errors(tmp_path):
     bad_asf.write_text(ASF_TEXT.replace("(-10.0 170.0)", ""))
     with pytest.raises(ValueError, match=r"'ltibia' has 1 dof but 0 limits"):
         parse_asf(bad_asf)
+
+
+# --------------------------------------------------------------------------- #
+# labels
+# --------------------------------------------------------------------------- #
+def test_labels_csv_json_seconds_and_errors(tmp_path):
+    rec = tmp_path / "walk.c3d"
+    assert find_labels(rec) is None
+    csv_path = tmp_path / "walk.segments.csv"
+    csv_path.write_text('start,end,label\n# a comment\n0,40,reach\n\n40,100,"lift, left"\n')
+    assert find_labels(rec) == csv_path
+    assert read_labels(csv_path, 100) == [(0, 40, "reach"), (40, 100, "lift, left")]
+    # seconds at 120 Hz: 0.3333 s is sample 40 (nearest), the duration 100 / 120 s is the end
+    csv_path.write_text("0,0.3333,reach\n0.3333,0.833333,lift\n")
+    assert read_labels(csv_path, 100, dt=1 / 120, units="seconds") == [
+        (0, 40, "reach"),
+        (40, 100, "lift"),
+    ]
+    with pytest.raises(ValueError, match=r"walk\.segments\.csv.*last segment ends at 99.*rounded"):
+        csv_path.write_text("0,0.3333,reach\n0.3333,0.825,lift\n")
+        read_labels(csv_path, 100, dt=1 / 120, units="seconds")
+    json_path = tmp_path / "walk.segments.json"
+    json_path.write_text(
+        '[{"start": 0, "end": 60, "label": "a"}, {"start": 60, "end": 100, "label": "b"}]'
+    )
+    with pytest.raises(ValueError, match="two label files"):
+        find_labels(rec)
+    csv_path.unlink()
+    assert find_labels(rec) == json_path
+    assert read_labels(json_path, 100) == [(0, 60, "a"), (60, 100, "b")]
+    with pytest.raises(ValueError, match=r"walk\.segments\.json.*gap between segment 0"):
+        json_path.write_text(
+            '[{"start": 0, "end": 50, "label": "a"}, {"start": 60, "end": 100, "label": "b"}]'
+        )
+        read_labels(json_path, 100)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("0,50\n")
+    with pytest.raises(ValueError, match=r"bad\.csv: line 1: expected 3 values"):
+        read_labels(bad, 50)
+    bad.write_text("0,12.5,a\n")
+    with pytest.raises(ValueError, match=r"bad\.csv: line 1 end must be a whole sample index"):
+        read_labels(bad, 50)
+    with pytest.raises(ValueError, match="need the recording's dt"):
+        read_labels(bad, 50, units="seconds")
+
+
+# --------------------------------------------------------------------------- #
+# import: C3D, BVH, AMC into labelled-recordings folders
+# --------------------------------------------------------------------------- #
+def write_labels(path, n, per=3, labels=("reach", "carry", "place")):
+    """Equal segments ``per`` to a recording of ``n`` samples (CSV beside the file)."""
+    edges = np.linspace(0, n, per + 1).astype(int)
+    rows = [f"{edges[k]},{edges[k + 1]},{labels[k % len(labels)]}" for k in range(per)]
+    out = path.with_name(path.stem + ".segments.csv")
+    out.write_text("start,end,label\n" + "\n".join(rows) + "\n")
+    return out
+
+
+def smooth_markers(n, m, seed):
+    rng = np.random.default_rng(seed)
+    t = np.linspace(0, 3 * np.pi, n)[:, None, None]
+    amp = rng.uniform(50, 100, (1, m, 3))
+    return (amp * np.sin(t + rng.uniform(0, 1, (1, m, 3)))).astype(np.float32).astype(float)
+
+
+def test_import_c3d_gap_policy_and_compare(tmp_path):
+    from benchmarks import compare
+
+    labels = ["LASI", "RASI"]
+    files = []
+    for k in range(3):
+        xyz = smooth_markers(300, 2, seed=k)
+        if k == 1:
+            xyz[100:104, 1] = np.nan  # 4 frames = 0.04 s at 100 Hz
+        path = write_c3d(tmp_path / f"walk_{k}.c3d", labels, xyz, rate=100.0)
+        write_labels(path, 300)
+        files.append(path)
+    # the default policy refuses the gap, naming the file, the column and where it starts
+    with pytest.raises(ValueError, match=r"walk_1\.c3d holds missing.*'RASI_x'.*sample 100"):
+        import_files(files, tmp_path / "refused")
+    assert not (tmp_path / "refused" / "meta.json").exists()
+    # a limit below the gap refuses it too
+    with pytest.raises(ValueError, match=r"walk_1\.c3d: a gap of .*'RASI_x'.* longer than"):
+        import_files(files, tmp_path / "short", nan="interpolate", max_gap_s=0.03)
+    out = import_files(files, tmp_path / "walks", nan="interpolate", max_gap_s=0.05)
+    rs = load_recordings(out)
+    assert rs.names == ["walk_0", "walk_1", "walk_2"] and rs.dt == pytest.approx(0.01)
+    assert rs.dof_names == ["LASI_x", "LASI_y", "LASI_z", "RASI_x", "RASI_y", "RASI_z"]
+    assert rs.space == "cartesian" and rs["walk_0"].labels == ["reach", "carry", "place"]
+    raw, _, _ = read_c3d(files[1])
+    got = rs["walk_1"].data
+    ok = np.isfinite(raw)
+    np.testing.assert_array_equal(got[ok], raw[ok])
+    for c in range(3, 6):  # the gap filled on the line between frames 99 and 104
+        want = np.interp(np.arange(100, 104), [99, 104], raw[[99, 104], c])
+        np.testing.assert_allclose(got[100:104, c], want, rtol=1e-12)
+    meta = rs.extra["import"]
+    assert meta["filled_samples"] == {"walk_0": 0, "walk_1": 12, "walk_2": 0}
+    assert meta["units"] == ["mm"] and meta["format"] == "c3d"
+    # benchmarks.compare accepts the folder; equal segments: uniform finds every boundary
+    res = tmp_path / "res"
+    args = ["--real", str(out), "--segmenters", "uniform", "--out", str(res), "--no-progress"]
+    assert compare.main(args) == 0
+    with open(res / "compare.csv", newline="") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["headline"] == "True"]
+    assert len(rows) == 1 and rows[0]["error"] == "" and float(rows[0]["f"]) == 1.0
+    assert rows[0]["n_test"] == "3"
+
+
+def test_import_bvh_channels_and_positions(tmp_path):
+    rng = np.random.default_rng(7)
+    rows = np.column_stack([rng.normal(0, 5, (90, 3)), rng.uniform(-90, 90, (90, 6))])
+    path = write_bvh(tmp_path / "dance.bvh", rows.tolist())
+    (tmp_path / "dance.segments.json").write_text(
+        '[{"start": 0, "end": 45, "label": "spin"}, {"start": 45, "end": 90, "label": "bow"}]'
+    )
+    rs = load_recordings(import_files([path], tmp_path / "angles", joints=["Arm"]))
+    assert rs.dof_names == ["Arm_Zrotation", "Arm_Xrotation", "Arm_Yrotation"]
+    assert rs.space == "joint" and rs.dt == pytest.approx(0.0083333333)
+    np.testing.assert_array_equal(rs[0].data, rows[:, 6:])  # exact through the CSV
+    assert rs[0].segments == [(0, 45, "spin"), (45, 90, "bow")]
+    out = import_files(path, tmp_path / "pos", joints=["Arm_End"], positions=True, group="anna")
+    rs = load_recordings(out)
+    assert rs.dof_names == ["Arm_End_x", "Arm_End_y", "Arm_End_z"] and rs.space == "cartesian"
+    want, _ = joint_positions(parse_bvh(path), ["Arm_End"])
+    np.testing.assert_allclose(rs[0].data, want[:, 0], rtol=1e-15, atol=1e-12)
+    assert rs[0].group == "anna"
+
+
+def test_import_amc_with_rate_and_labels_in_seconds(tmp_path):
+    asf, amc = write_asf_amc(tmp_path)
+    lab = tmp_path / "labels_07_01.csv"
+    lab.write_text("0,0.0333,up\n0.0333,0.05,down\n")  # 60 Hz: samples 0-2 and 2-3
+    out = import_files(
+        [asf, amc],
+        tmp_path / "cmu",
+        joints=["lfemur"],
+        rate=60,
+        labels=[lab],
+        label_units="seconds",
+    )
+    rs = load_recordings(out)
+    assert rs.dt == pytest.approx(1 / 60) and rs.dof_names == [
+        "lfemur_rx",
+        "lfemur_ry",
+        "lfemur_rz",
+    ]
+    np.testing.assert_array_equal(rs[0].data, [f for _, f, _ in AMC_FRAMES])
+    assert rs[0].segments == [(0, 2, "up"), (2, 3, "down")]
+    assert rs.extra["import"]["skeletons"] == [str(asf)]
+    # without the ASF among the files it is found beside the AMC (SUBJECT.asf)
+    write_labels(amc, 3, per=1)
+    rs = load_recordings(import_files([amc], tmp_path / "cmu2", angle_units="rad"))
+    assert rs.dt == pytest.approx(1 / 120) and len(rs.dof_names) == 10
+    np.testing.assert_allclose(rs[0].data[:, 3:6], np.deg2rad([r[3:] for r, _, _ in AMC_FRAMES]))
+
+
+def test_import_bad_input(tmp_path):
+    xyz = smooth_markers(20, 2, seed=0)
+    a = write_c3d(tmp_path / "a.c3d", ["LASI", "RASI"], xyz)
+    b = write_c3d(tmp_path / "b.c3d", ["LASI", "LKNE"], xyz)
+    for p in (a, b):
+        write_labels(p, 20, per=2)
+    with pytest.raises(ValueError, match=r"b\.c3d: no marker 'RASI'.*LASI.*LKNE"):
+        import_files([a, b], tmp_path / "o1", markers=["LASI", "RASI"])
+    with pytest.raises(ValueError, match=r"b\.c3d: its columns differ from those of .*a\.c3d"):
+        import_files([a, b], tmp_path / "o2")
+    with pytest.raises(ValueError, match=r"a\.c3d: rate 100 Hz was given.*120 Hz"):
+        import_files([a], tmp_path / "o3", rate=100)
+    with pytest.raises(ValueError, match=r"a\.c3d: a C3D file has markers"):
+        import_files([a], tmp_path / "o4", joints=["Hips"])
+    with pytest.raises(ValueError, match="max_gap_s bounds the gaps"):
+        import_files([a], tmp_path / "o5", max_gap_s=0.1)
+    cut = tmp_path / "cut.c3d"
+    cut.write_bytes(a.read_bytes()[:-512])
+    write_labels(cut, 20, per=2)
+    with pytest.raises(ValueError, match=r"cut\.c3d: truncated"):
+        import_files([cut], tmp_path / "o6")
+    bare = write_c3d(tmp_path / "bare.c3d", ["LASI", "RASI"], xyz)
+    with pytest.raises(ValueError, match=r"bare\.c3d: no labels: expected bare\.segments\.csv"):
+        import_files([bare], tmp_path / "o7")
+    sub = tmp_path / "other"
+    sub.mkdir()
+    twin = write_c3d(sub / "a.c3d", ["LASI", "RASI"], xyz)
+    with pytest.raises(ValueError, match="would both be recording 'a'"):
+        import_files([a, twin], tmp_path / "o8")
+    path = write_bvh(tmp_path / "g.bvh", [[0] * 9] * 4)
+    write_labels(path, 4, per=2)
+    with pytest.raises(ValueError, match=r"g\.bvh: no joint 'Leg'"):
+        import_files([path], tmp_path / "o9", joints=["Leg"])
+    with pytest.raises(ValueError, match=r"g\.bvh: markers choose C3D markers"):
+        import_files([path], tmp_path / "o10", markers=["LASI"])
+    (tmp_path / "x.trc").write_text("")
+    with pytest.raises(ValueError, match=r"x\.trc: unsupported file type"):
+        import_files([tmp_path / "x.trc"], tmp_path / "o11")
+    with pytest.raises(FileNotFoundError, match="nope.c3d"):
+        import_files([tmp_path / "nope.c3d"], tmp_path / "o12")
+    assert not any((tmp_path / f"o{k}").exists() for k in range(1, 13))
+    _, amc = write_asf_amc(sub, stem="solo")  # 07.asf beside, found as the single .asf
+    (sub / "07.asf").unlink()
+    write_labels(amc, 3, per=1)
+    with pytest.raises(ValueError, match=r"solo\.amc: an AMC file needs its ASF"):
+        import_files([amc], tmp_path / "o13")
+
+
+def test_cli_import(tmp_path, capsys):
+    from probseg.cli import main
+
+    xyz = smooth_markers(40, 2, seed=3)
+    xyz[5:7, 0] = np.nan
+    path = write_c3d(tmp_path / "run.c3d", ["LASI", "RASI"], xyz, rate=100.0)
+    write_labels(path, 40, per=2)
+    out = tmp_path / "rec"
+    assert main(["import", str(path), "--out", str(out), "--markers", "LASI"]) == 2
+    err = capsys.readouterr().err
+    assert "probseg import: error:" in err and "run.c3d" in err and "'LASI_x'" in err
+    args = ["import", str(path), "--out", str(out), "--markers", "RASI,LASI"]
+    assert main(args + ["--nan", "interpolate", "--max-gap-s", "0.02", "--group", "s1"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["recordings"] == 1 and summary["samples"] == 40 and summary["segments"] == 2
+    assert summary["columns"][:3] == ["RASI_x", "RASI_y", "RASI_z"]
+    assert summary["filled_samples"] == {"run": 6}
+    rs = load_recordings(out)
+    assert rs[0].group == "s1" and np.isfinite(rs[0].data).all()
+    # the folder exists now: a second import is refused unless --overwrite
+    assert main(args + ["--nan", "interpolate"]) == 2
+    assert "already holds a meta.json" in capsys.readouterr().err
+    assert main(args + ["--nan", "interpolate", "--overwrite"]) == 0

@@ -21,8 +21,13 @@ Readers
 from probseg.mocap.amc import parse_amc, parse_asf, read_amc
 from probseg.mocap.bvh import parse_bvh, read_bvh
 from probseg.mocap.c3d import c3d_info, read_c3d
+from probseg.mocap.importer import import_files
+from probseg.mocap.labels import find_labels, read_labels
 
 __all__ = [
+    "import_files",
+    "read_labels",
+    "find_labels",
     "read_c3d",
     "c3d_info",
     "read_bvh",
