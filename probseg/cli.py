@@ -458,7 +458,7 @@ def _message(exc: Exception) -> str:
 
 #: commands that live in their own modules: each has ``add_parser(sub)`` and
 #: ``run(args) -> int``
-_COMMAND_MODULES = {"import": "probseg.mocap.cli", "plot": "probseg.plotting"}
+_COMMAND_MODULES = {"import": "probseg.mocap.cli", "plot": "probseg.cli_plot"}
 
 
 def _command_module(name: str):

@@ -1,7 +1,7 @@
 """The layout rules, read from the source with ``ast`` (function-level imports included).
 
-* the core of probseg (everything but ``probseg.segmenters``, ``probseg.cli`` and
-  ``probseg.__main__``) never imports the segmenters, ``baselines``,
+* the core of probseg (everything but ``probseg.segmenters`` and the command
+  modules ``probseg.cli``, ``probseg.cli_*``, ``probseg.__main__``) never imports the segmenters, ``baselines``,
   ``benchmarks`` or ``paper_figures``;
 * ``probseg`` never imports ``baselines``, ``benchmarks`` or ``paper_figures``;
   ``baselines`` never imports ``benchmarks`` or ``paper_figures``;
@@ -101,7 +101,8 @@ def _graph() -> dict[str, set[str]]:
 
 def _is_core(module: str) -> bool:
     return module.startswith("probseg") and not (
-        module.startswith("probseg.segmenters") or module in ("probseg.cli", "probseg.__main__")
+        module.startswith(("probseg.segmenters", "probseg.cli_"))
+        or module in ("probseg.cli", "probseg.__main__")
     )
 
 
