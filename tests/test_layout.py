@@ -1,7 +1,8 @@
 """The layout rules, read from the source with ``ast`` (function-level imports included).
 
 * the core of probseg (everything but ``probseg.segmenters`` and the command
-  modules ``probseg.cli``, ``probseg.cli_*``, ``probseg.__main__``) never imports the segmenters, ``baselines``,
+  modules ``probseg.cli``, ``probseg.cli_*``, ``probseg.__main__``) never imports
+  the segmenters, ``baselines``,
   ``benchmarks`` or ``paper_figures``;
 * ``probseg`` never imports ``baselines``, ``benchmarks`` or ``paper_figures``;
   ``baselines`` never imports ``benchmarks`` or ``paper_figures``;
