@@ -73,36 +73,42 @@ summary (``seed = "mean"``) with the mean over seeds, their range
 (every resample scores all seeds on the same drawn groups). Segmenters
 without a ``seed`` setting run once.
 
-Margins
--------
-Data with a ``dt``: margins in seconds, converted per trajectory as
-``floor(seconds / dt + 1e-9)`` samples. Data without a ``dt``: margins in
-samples, by default 2 % (the headline) and 4 % of the median ground-truth
-segment length of that data set (rounded, at least one sample);
-``--margin-samples K`` sets the headline instead.
+Where the jobs run
+------------------
+A comparison is a list of independent jobs: one per folder x segmenter x
+seed x fold for ``--real`` and ``--real-suite`` (all folders in one list),
+one per regime x segmenter (fit, then predict every test set) for generated
+data. ``--executor`` says where they run:
 
-Outputs (in ``--out``, default ``results/``)
---------------------------------------------
-``compare.csv``
-    Long form, one row per segmenter, training set, test set and margin:
-    ``segmenter, spec, train_set, test_set, n_test, margin_s, margin_samples,
-    headline, precision, recall, f, tp, fp, fn, macro_f, fit_s,
-    predict_s_per_traj, n_primitives, label_ari, error, seed, n_seeds, f_lo,
-    f_hi, f_seed_min, f_seed_max``.
-``compare.md``
-    The settings (threads included) and the table at the headline margin,
-    with the intervals and the range over seeds.
-``compare_f_vs_margin.png``
-    F against the margin for every segmenter, one panel per test set, the
-    bootstrap interval as a band.
-``suite.md``
-    ``--real-suite``: the folders x segmenters table.
+``serial`` (the default)
+    one after the other in this process;
+``local:N``
+    a ``distributed.LocalCluster`` of N worker processes with one thread
+    each, started for the run and shut down after it (on two cores,
+    ``--executor local:2``);
+``tcp://HOST:8786``
+    a running Dask cluster. Start ``dask scheduler`` on one machine and
+    ``dask worker tcp://HOST:8786`` on every machine that should compute,
+    each with the same probseg (and its ``bench`` extra) installed and the
+    data (the ``--real`` folders) reachable at the same path; a worker that
+    cannot read a folder ends the run with an error naming the folder and
+    the host. An address where no scheduler answers within 10 s, or whose
+    scheduler has no worker, is an error naming the address.
+
+Every job is a pure function of picklable inputs (the folder's path or the
+data, the segmenter and its settings, the seed, the fold's indices) that
+returns plain predictions, labels and times; the results are merged in a
+fixed order, so ``compare.csv`` and ``compare.md`` are the same under every
+executor apart from the timing columns (and the command line). Workers run
+one BLAS, OpenMP and torch thread each. Finished folds are written to
 ``real_folds.jsonl``
     ``--real``: one line per finished (segmenter, folder, fold) with its
-    predictions and times. A rerun with the same data, segmenter settings
-    and code (a hash of the ``probseg`` and ``baselines`` sources) takes
-    those folds from it, so a long comparison that was interrupted resumes;
-    ``--fresh`` fits every fold again.
+    predictions, times and, for segmenters with ``predict_proba`` (first
+    seed), the report's boundary probabilities (float32, base64). A rerun
+    with the same data, segmenter settings and code (a hash of the
+    ``probseg`` and ``baselines`` sources) takes those folds from it, so a
+    long comparison that was interrupted resumes; ``--fresh`` fits every
+    fold again.
 ``dataset_summary.json``, ``dataset_preview.png``
     The first training set and a plot of a few of its tasks. ``--preview``
     writes only these (no comparison).
@@ -123,6 +129,7 @@ for _k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 #   data        stitched training and test sets, their cache, TestSet
 #   scoring     margins, the long-form rows, Result
 #   fitting     fitting and predicting one segmenter, timed, failures caught
+#   executor    where the jobs run: serial, or on Dask (--executor)
 #   generated   the comparison on generated data
 #   real        leave-one-group-out cross-validation on labelled recordings
 #   report      console table, compare.csv, compare.md, plots
@@ -138,6 +145,12 @@ from benchmarks.compare.data import (  # noqa: E402
     library_name,
     regimes_of,
 )
+from benchmarks.compare.executor import (  # noqa: E402
+    DaskExecutor,
+    SerialExecutor,
+    open_executor,
+    parse_executor,
+)
 from benchmarks.compare.fitting import (  # noqa: E402
     PREDICT_CHUNK,
     describe_failure,
@@ -147,7 +160,12 @@ from benchmarks.compare.fitting import (  # noqa: E402
     predict_timed,
 )
 from benchmarks.compare.generated import run_generated, run_on_trained  # noqa: E402
-from benchmarks.compare.real import FOLDS_LOG, run_real, segmenter_code_id  # noqa: E402
+from benchmarks.compare.real import (  # noqa: E402
+    FOLDS_LOG,
+    run_real,
+    run_real_folders,
+    segmenter_code_id,
+)
 from benchmarks.compare.report import (  # noqa: E402
     headline_table,
     plot_curves,
@@ -194,6 +212,7 @@ def main(argv=None) -> int:
 __all__ = [
     "CSV_COLUMNS",
     "CURVE_MARGINS_S",
+    "DaskExecutor",
     "DEFAULT_N_TEST",
     "DEFAULT_N_TRAIN",
     "EXTRA_MARGINS_S",
@@ -205,6 +224,7 @@ __all__ = [
     "Entry",
     "Margins",
     "Result",
+    "SerialExecutor",
     "TestSet",
     "build_parser",
     "cache_path",
@@ -220,6 +240,8 @@ __all__ = [
     "library_name",
     "main",
     "n_primitives_of",
+    "open_executor",
+    "parse_executor",
     "parse_params",
     "plot_curves",
     "plot_tasks",
@@ -232,6 +254,7 @@ __all__ = [
     "run_generated",
     "run_on_trained",
     "run_real",
+    "run_real_folders",
     "score_rows",
     "segmenter_code_id",
     "write_csv",

@@ -18,7 +18,7 @@ from pathlib import Path
 from benchmarks.compare.data import regimes_of
 from benchmarks.compare.fitting import set_show_tracebacks
 from benchmarks.compare.generated import run_generated
-from benchmarks.compare.real import FOLDS_LOG, require_folder, run_real
+from benchmarks.compare.real import FOLDS_LOG, require_folder, run_real_folders
 from benchmarks.compare.report import (
     headline_table,
     plot_curves,
@@ -128,6 +128,13 @@ def build_parser(description: str | None = None) -> argparse.ArgumentParser:
     ap.add_argument("--cache", default="data_cache", help="data-set cache folder")
     ap.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
     ap.add_argument("--workers", type=int, default=1, help="stitching worker processes")
+    ap.add_argument(
+        "--executor",
+        default=None,
+        metavar="ADDRESS",
+        help="where the fit/predict jobs run: a Dask scheduler (tcp://HOST:8786), local:N "
+        "(a local Dask cluster of N single-threaded processes) or serial (default)",
+    )
     ap.add_argument("--no-progress", action="store_true", help="no progress bars")
     ap.add_argument(
         "--fresh",
@@ -185,18 +192,14 @@ def main(argv=None, description: str | None = None) -> int:
             require_folder(p)
         result = Result()
         out.mkdir(parents=True, exist_ok=True)
-        if suite:
-            for p in suite:
-                run_real(
-                    argparse.Namespace(**{**vars(args), "group_by": suite_groups.get(p.name)}),
-                    str(p),
-                    entries,
-                    result,
-                    out,
-                )
+        if suite:  # one job list for all the folders
+            runs = [
+                (argparse.Namespace(**{**vars(args), "group_by": suite_groups.get(p.name)}), str(p))
+                for p in suite
+            ]
+            run_real_folders(runs, entries, result, out)
         elif args.real:
-            for p in args.real:
-                run_real(args, p, entries, result, out)
+            run_real_folders([(args, p) for p in args.real], entries, result, out)
         else:
             summary = run_generated(args, entries, result, out)
             if summary:

@@ -107,3 +107,35 @@ def predict_labels_of(model, ts: TestSet):
     for i, x in enumerate(ts.X):
         out += model.predict_labels([x], dt=ts.dt_of(i))
     return out
+
+
+def proba_of(model, ts: TestSet) -> list:
+    """``model.predict_proba`` of every test trajectory, float32 (the report's traces)."""
+    import numpy as np
+
+    out = []
+    for i, x in enumerate(ts.X):
+        out += [np.asarray(p, dtype=np.float32) for p in model.predict_proba([x], dt=ts.dt_of(i))]
+    return out
+
+
+def predict_outputs(model, ts: TestSet, want_proba: bool, progress: bool = False) -> dict:
+    """Everything a fitted model says about one test set, as plain values.
+
+    Returns ``{"pred", "predict_s", "labels", "proba", "notes"}`` (``proba``
+    only with ``want_proba`` and a model with ``has_proba``, else None), or
+    ``{"error"}`` when predicting failed. A failing ``predict_proba`` costs
+    the trace only (a note), not the scores.
+    """
+    try:
+        pred, secs = predict_timed(model, ts, progress, f"{type(model).__name__} on {ts.name}")
+        labels = predict_labels_of(model, ts)
+    except Exception as exc:  # one broken segmenter must not end the run
+        return {"error": f"predict: {describe_failure(exc)}"}
+    out = {"pred": pred, "predict_s": secs, "labels": labels, "proba": None, "notes": []}
+    if want_proba and getattr(model, "has_proba", False):
+        try:
+            out["proba"] = proba_of(model, ts)
+        except Exception as exc:
+            out["notes"].append(f"{ts.name}: predict_proba: {describe_failure(exc)}")
+    return out

@@ -7,24 +7,38 @@ recording ``NAME``, ``NAME.csv`` (a header row of DoF names, one row per
 sample) and ``NAME.segments.json`` (its labelled segments, which tile the
 recording). :func:`run_real` holds out the groups one at a time, fits every
 segmenter on the other recordings of each fold and scores the held-out
-predictions of all folds together. Finished folds are logged to
-:data:`FOLDS_LOG` so an interrupted comparison resumes.
+predictions of all folds together; :func:`run_real_folders` does so for
+several folders with one list of jobs.
+
+Every (folder, segmenter, seed, fold) is one job (:class:`FoldJob`, run by
+:func:`fold_job`), a pure function of the folder's path, the segmenter, the
+seed and the fold's indices that returns plain predictions, labels and times.
+The jobs run on the executor of ``--executor``
+(:mod:`benchmarks.compare.executor`); their results are merged in the order
+of folders, segmenters, seeds and folds, whatever order they finished in.
+Finished folds are logged to :data:`FOLDS_LOG` as they arrive, so an
+interrupted comparison resumes.
 """
 
 from __future__ import annotations
 
+import base64
+import contextlib
 import functools
 import hashlib
 import json
+import socket
 import time
 import warnings
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
+from benchmarks.compare import fitting
 from benchmarks.compare.data import TestSet, library_name
-from benchmarks.compare.fitting import describe_failure, fit_timed, progress_bar
+from benchmarks.compare.executor import open_executor
+from benchmarks.compare.fitting import describe_failure, fit_timed, set_show_tracebacks
 from benchmarks.compare.scoring import (
     Margins,
     Result,
@@ -49,6 +63,35 @@ def require_folder(path) -> Path:
     return folder
 
 
+def load_folder(folder: str):
+    """The :class:`~probseg.recording_set.RecordingSet` of ``folder``, read once per process.
+
+    The cache is keyed by the names, sizes and modification times of the
+    folder's files, so a changed folder is read again.
+
+    Raises
+    ------
+    FileNotFoundError
+        Naming the folder and this host (a Dask worker must reach the data at
+        the same path as the machine that starts the comparison).
+    """
+    path = Path(folder)
+    if not path.is_dir():
+        raise FileNotFoundError(
+            f"--real {folder}: no such folder on {socket.gethostname()} (every Dask worker "
+            "must reach the data at the same path)"
+        )
+    stamp = tuple(sorted((p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in path.iterdir()))
+    return _load_folder(str(path), stamp)
+
+
+@functools.lru_cache(maxsize=8)
+def _load_folder(folder: str, stamp: tuple):
+    from probseg.recordings import load_recordings
+
+    return load_recordings(folder)
+
+
 def _read_folds(path: Path) -> dict[str, dict]:
     """Finished folds of earlier runs, by key; lines cut by an interruption are skipped."""
     done: dict[str, dict] = {}
@@ -61,6 +104,17 @@ def _read_folds(path: Path) -> dict[str, dict]:
         except (json.JSONDecodeError, KeyError, TypeError):
             continue
     return done
+
+
+def _append_line(path: Path, line: str) -> None:
+    """Append one line; a line cut by an interruption is ended first, not continued."""
+    with open(path, "ab+") as fh:
+        fh.seek(0, 2)
+        cut = False
+        if fh.tell() > 0:
+            fh.seek(-1, 2)
+            cut = fh.read(1) != b"\n"
+        fh.write((b"\n" if cut else b"") + line.encode() + b"\n")
 
 
 def _fold_key(args, folder: Path, entry, k, test_names, eff_dt, stitched) -> str:
@@ -104,7 +158,104 @@ def segmenter_code_id(cls) -> str:
     return h.hexdigest()[:16]
 
 
-def run_real(args, path: str, entries, result: Result, out: Path | None = None) -> None:
+def encode_proba(p) -> str:
+    """A boundary-probability trace as base64 of little-endian float32 (for the fold log)."""
+    return base64.b64encode(np.asarray(p, dtype="<f4").tobytes()).decode("ascii")
+
+
+def decode_proba(text: str) -> np.ndarray:
+    """The float32 array of :func:`encode_proba`."""
+    return np.frombuffer(base64.b64decode(text), dtype="<f4").astype(np.float32)
+
+
+@dataclass(frozen=True)
+class FoldJob:
+    """One fold of one segmenter setting (one seed) on one folder: picklable inputs only."""
+
+    folder: str  # absolute path of the labelled-recordings folder
+    name: str  # the folder's short name (notes)
+    entry: object  # segmenters.Entry, with the seed in its params
+    k: int
+    train_idx: tuple
+    test_idx: tuple
+    eff_dt: float | None  # data without dt: the time unit every segmenter runs with
+    stitched_n: int | None
+    want_proba: bool  # compute predict_proba for the report's traces
+    show_tracebacks: bool = False
+
+
+def fold_job(job: FoldJob) -> dict:
+    """Fit ``job.entry`` on the fold's training recordings and predict its test recordings.
+
+    Returns the fold's line of :data:`FOLDS_LOG` without its key: ``pred``
+    and ``labels`` (test index as a string -> boundaries / segment labels),
+    ``proba`` (-> :func:`encode_proba`, or None), ``fit_s``,
+    ``n_primitives``, ``synthetic_val_f``, ``predict_s``; plus ``notes``
+    (warnings of the fit) and, when the segmenter failed, ``error``.
+    """
+    from probseg.recordings import resample_recordings
+
+    set_show_tracebacks(job.show_tracebacks)
+    recset = load_folder(job.folder)
+    entry, k = job.entry, job.k
+    train = resample_recordings(recset, job.train_idx)
+    notes: list[str] = []
+
+    def fit(model):
+        # every segmenter sees the fold's training recordings only;
+        # NeuralSegmenter.fit_recordings stitches its training tasks
+        # from a library of their segments (probseg.simreal)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            model.fit_recordings(train, dt=job.eff_dt, n_stitched=job.stitched_n)
+        for w in caught:  # short segments and rare labels, once each
+            note = f"{job.name} fold {k}: {w.message}"
+            if note not in notes:
+                notes.append(note)
+
+    model, finfo = fit_timed(entry, fit)
+    if "error" in finfo:
+        return {"error": f"fold {k}: {finfo['error']}", "notes": notes}
+    out: dict = {
+        "pred": {},
+        "labels": {} if getattr(model, "has_labels", False) else None,
+        "proba": None,
+        "fit_s": finfo["fit_s"],
+        "n_primitives": finfo.get("n_primitives"),
+        "synthetic_val_f": finfo.get("synthetic_val_f"),
+        "predict_s": 0.0,
+        "notes": notes,
+    }
+    dts = {i: recset.dt_of(i) if job.eff_dt is None else job.eff_dt for i in job.test_idx}
+    try:
+        for i in job.test_idx:
+            x = recset.recordings[i].data
+            t0 = time.perf_counter()
+            out["pred"][str(i)] = np.asarray(model.predict([x], dt=dts[i])[0]).tolist()
+            out["predict_s"] += time.perf_counter() - t0
+            if out["labels"] is not None:
+                lab = model.predict_labels([x], dt=dts[i])[0]
+                # a learned library names its primitives anew in every
+                # fold; a supervised segmenter uses the recordings' labels
+                shared = getattr(model, "supervised", False)
+                out["labels"][str(i)] = list(lab) if shared else [f"fold{k}:{s}" for s in lab]
+    except Exception as exc:
+        out["error"] = f"fold {k}: predict: {describe_failure(exc)}"
+        return out
+    if job.want_proba and getattr(model, "has_proba", False):
+        try:  # for the report only: a failure costs the trace, not the scores
+            out["proba"] = {
+                str(i): encode_proba(model.predict_proba([recset.recordings[i].data], dt=dts[i])[0])
+                for i in job.test_idx
+            }
+        except Exception as exc:
+            notes.append(f"{job.name} fold {k}: {entry.name} predict_proba: {exc}"[:300])
+    return out
+
+
+def run_real(
+    args, path: str, entries, result: Result, out: Path | None = None, executor=None
+) -> None:
     """Leave-one-group-out cross-validation on a labelled-recordings folder.
 
     Every F carries a 95 % percentile-bootstrap interval over the held-out
@@ -117,11 +268,73 @@ def run_real(args, path: str, entries, result: Result, out: Path | None = None) 
     (predictions, labels, times), and a rerun with the same data, segmenter,
     settings and fold takes it from there instead of fitting again, so an
     interrupted comparison resumes (``--fresh`` ignores the file).
-    """
-    from probseg.recordings import load_recordings
 
+    The folds run on ``executor`` (see :mod:`benchmarks.compare.executor`),
+    by default the one ``args.executor`` names (serial without it).
+    ``result.test_sets`` gets the folder's recordings and ``result.traces``
+    the first seed's predictions (and ``predict_proba``, float32, of
+    segmenters with ``has_proba``) of every segmenter that did not fail.
+    """
+    run_real_folders([(args, path)], entries, result, out, executor)
+
+
+def run_real_folders(runs, entries, result: Result, out: Path | None = None, executor=None):
+    """:func:`run_real` on several folders, ``runs`` = ``[(args, path), ...]``, with one job list.
+
+    The folders' rows, notes and errors come in the order of ``runs``.
+    ``executor`` None opens (and closes) the one the first ``args.executor``
+    names.
+    """
+    if not runs:
+        return
+    first = runs[0][0]
+    progress = not first.no_progress
+    log = None if out is None else out / FOLDS_LOG
+    done = {} if log is None or getattr(first, "fresh", False) else _read_folds(log)
+    with contextlib.ExitStack() as stack:
+        if executor is None:
+            spec = getattr(first, "executor", None)
+            executor = stack.enter_context(open_executor(spec, progress))
+        plans = [_plan_folder(a, p, entries, done) for a, p in runs]
+        jobs = [(job,) for plan in plans for _key, job in plan.pending]
+        keys = [key for plan in plans for key, _job in plan.pending]
+        finished: dict[str, dict] = {}
+        desc = f"folds ({plans[0].name})" if len(plans) == 1 else f"folds ({len(plans)} folders)"
+        for i, res in executor.run(fold_job, jobs, desc=desc):
+            finished[keys[i]] = res
+            if log is not None and "error" not in res:  # as it arrives: an interruption keeps it
+                rec = {"key": keys[i], **{k: v for k, v in res.items() if k != "notes"}}
+                _append_line(log, json.dumps(rec, default=float))
+    for plan in plans:
+        _merge_folder(plan, entries, finished, result, log)
+
+
+@dataclass
+class _FolderPlan:
+    """One folder of a comparison: its data, folds and which folds still have to run."""
+
+    args: object
+    folder: Path
+    name: str
+    n: int
+    ts: TestSet
+    folds: list
+    groups: list
+    margins: Margins
+    train_set: str
+    eff_dt: float | None
+    notes: list
+    #: per entry, per seed: the fold keys, and the runs' seeds
+    keys: list = field(default_factory=list)
+    seeds: list = field(default_factory=list)
+    reused: dict = field(default_factory=dict)  # key -> record taken from the log
+    pending: list = field(default_factory=list)  # (key, FoldJob)
+
+
+def _plan_folder(args, path, entries, done) -> _FolderPlan:
+    """Load a folder, build its test set and margins, and list the folds left to run."""
     folder = require_folder(path)
-    recset = load_recordings(folder)
+    recset = load_folder(str(folder.resolve()))
     folds = recset.folds(args.group_by)
     name = library_name(str(folder))
     n = len(recset)
@@ -134,12 +347,10 @@ def run_real(args, path: str, entries, result: Result, out: Path | None = None) 
         None if recset.dt is None else dts,
     )
     margins = Margins.for_set(ts, args.margin, args.margin_samples)
-    result.margins[name] = margins
-    train_set = f"{name} ({len(folds)} folds)"
-    result.notes.append(
+    notes = [
         f"{name}: {n} recordings, {len(folds)} leave-one-group-out folds, dt "
         + ("none (margins in samples)" if recset.dt is None else f"{recset.dt:.4g} s")
-    )
+    ]
     # Data without dt: segmenters' settings in seconds need a time unit. The
     # headline margin defines it (margin_samples samples stand for the margin in
     # seconds), so every segmenter runs with the same effective dt; scores stay
@@ -147,25 +358,70 @@ def run_real(args, path: str, entries, result: Result, out: Path | None = None) 
     eff_dt = None
     if recset.dt is None:
         eff_dt = args.margin / margins.headline
-        result.notes.append(
+        notes.append(
             f"{name}: no dt; segmenters ran with an effective dt of {eff_dt:.4g} s "
             f"(margin {args.margin} s = {margins.headline} samples)"
         )
-    progress = not args.no_progress
-    log = None if out is None else out / FOLDS_LOG
-    done = {} if log is None or getattr(args, "fresh", False) else _read_folds(log)
-    groups = [str(g) for g in recset.groups(args.group_by)]
-    ctx = _FoldContext(args, folder, recset, folds, ts, eff_dt, name, result, log, done)
-    for entry in progress_bar(
-        entries, desc=f"segmenters ({name})", unit="seg", disable=not progress
-    ):
+    plan = _FolderPlan(
+        args,
+        folder,
+        name,
+        n,
+        ts,
+        folds,
+        [str(g) for g in recset.groups(args.group_by)],
+        margins,
+        f"{name} ({len(folds)} folds)",
+        eff_dt,
+        notes,
+    )
+    for entry in entries:
         seeds = seeds_for(entry, getattr(args, "seeds", None))
-        runs = []
-        for seed in seeds:
+        stitched = bool(getattr(entry.cls, "trains_on_stitched", False))
+        # the report draws the first seed's run, with its boundary probability
+        proba = bool(getattr(entry.cls, "has_proba", False))
+        plan.seeds.append(seeds)
+        per_seed = []
+        for s, seed in enumerate(seeds):
             run_entry = (
                 entry if seed is None else replace(entry, params={**entry.params, "seed": seed})
             )
-            runs.append(_run_folds(ctx, run_entry, progress))
+            keys = []
+            for k, (train_idx, test_idx) in enumerate(folds):
+                test_names = [recset.recordings[i].name for i in test_idx]
+                key = _fold_key(args, folder, run_entry, k, test_names, eff_dt, stitched)
+                keys.append(key)
+                want_proba = s == 0 and proba
+                rec = done.get(key)
+                if rec is not None and (rec.get("proba") is not None or not want_proba):
+                    plan.reused[key] = rec
+                    continue
+                job = FoldJob(
+                    str(folder.resolve()),
+                    name,
+                    run_entry,
+                    k,
+                    tuple(int(i) for i in train_idx),
+                    tuple(int(i) for i in test_idx),
+                    eff_dt,
+                    args.stitched_n if stitched else None,
+                    want_proba,
+                    fitting.SHOW_TRACEBACKS,
+                )
+                plan.pending.append((key, job))
+            per_seed.append(keys)
+        plan.keys.append(per_seed)
+    return plan
+
+
+def _merge_folder(plan: _FolderPlan, entries, finished, result: Result, log) -> None:
+    """Rows, curves, traces and notes of one folder, in the order of entries, seeds, folds."""
+    name, n, ts, margins, train_set = plan.name, plan.n, plan.ts, plan.margins, plan.train_set
+    result.margins[name] = margins
+    result.test_sets[name] = ts
+    result.notes += plan.notes
+    for entry, seeds, keys in zip(entries, plan.seeds, plan.keys, strict=True):
+        runs = [_assemble_run(plan, entry, ks, finished, result) for ks in keys]
         failed = [r for r in runs if "error" in r["info"]]
         if failed:
             info = failed[0]["info"]
@@ -183,7 +439,7 @@ def run_real(args, path: str, entries, result: Result, out: Path | None = None) 
                     run["labels"],
                     margins,
                     _run_info(run, n),
-                    groups,
+                    plan.groups,
                     seed,
                 )
         info = _run_info(runs[0], n) if len(runs) == 1 else _mean_info(runs, n)
@@ -195,7 +451,7 @@ def run_real(args, path: str, entries, result: Result, out: Path | None = None) 
             [r["labels"] for r in runs],
             margins,
             info,
-            groups,
+            plan.groups,
             seeds,
         )
         preds = [r["pred"] for r in runs]
@@ -203,14 +459,53 @@ def run_real(args, path: str, entries, result: Result, out: Path | None = None) 
             train_set,
             name,
             entry.name,
-            curve_of(ts, preds if len(preds) > 1 else preds[0], margins, groups),
+            curve_of(ts, preds if len(preds) > 1 else preds[0], margins, plan.groups),
             margins.in_seconds,
         )
-    if ctx.reused:
+        result.traces[(name, entry.name)] = {"pred": runs[0]["pred"], "proba": runs[0]["proba"]}
+    used = sum(1 for per_seed in plan.keys for ks in per_seed for k in ks if k in plan.reused)
+    if used:
         result.notes.append(
-            f"{name}: {ctx.reused} fold(s) taken from {log} (an earlier run with the same data, "
+            f"{name}: {used} fold(s) taken from {log} (an earlier run with the same data, "
             "settings and code; --fresh fits them again)"
         )
+
+
+def _assemble_run(plan: _FolderPlan, entry, keys, finished, result: Result) -> dict:
+    """The folds of one segmenter setting (one seed), in fold order, up to the first failure.
+
+    Returns ``{"pred", "labels", "proba", "info"}``; ``info`` holds the fit
+    times, primitive counts, predict time and, on failure, ``error``.
+    """
+    pred: list = [None] * plan.n
+    labels: list | None = [None] * plan.n if getattr(entry.cls, "has_labels", False) else None
+    proba: list | None = [None] * plan.n
+    info: dict = {"fit_times": [], "n_prims": [], "predict_s": 0.0, "synthetic": []}
+    for key, (_train_idx, test_idx) in zip(keys, plan.folds, strict=True):
+        rec = plan.reused.get(key) or finished[key]
+        for note in rec.get("notes", []):
+            if note not in result.notes:
+                result.notes.append(note)
+        if rec.get("fit_s") is not None:
+            info["fit_times"].append(rec["fit_s"])
+        if rec.get("n_primitives") is not None:
+            info["n_prims"].append(rec["n_primitives"])
+        if rec.get("synthetic_val_f") is not None:
+            info["synthetic"].append(rec["synthetic_val_f"])
+        info["predict_s"] += rec.get("predict_s", 0.0)
+        if "error" in rec:
+            info["error"] = rec["error"]
+            break
+        for i in test_idx:
+            pred[i] = np.asarray(rec["pred"][str(i)], dtype=np.int64)
+            if labels is not None:
+                labels[i] = rec["labels"][str(i)]
+            if proba is not None:
+                p = (rec.get("proba") or {}).get(str(i))
+                proba[i] = None if p is None else decode_proba(p)
+    if proba is not None and any(p is None for p in proba):
+        proba = None
+    return {"pred": pred, "labels": labels, "proba": proba, "info": info}
 
 
 def seeds_for(entry, seeds) -> list:
@@ -249,117 +544,3 @@ def _mean_info(runs, n) -> dict:
         "predict_s_per_traj": float(np.mean([i["predict_s_per_traj"] for i in infos])),
         "n_primitives": float(np.mean(prims)) if prims else None,
     }
-
-
-@dataclass
-class _FoldContext:
-    """What every fold of one folder shares."""
-
-    args: object
-    folder: Path
-    recset: object
-    folds: list
-    ts: TestSet
-    eff_dt: float | None
-    name: str
-    result: Result
-    log: Path | None
-    done: dict
-    reused: int = 0
-
-
-def _run_folds(ctx: _FoldContext, entry, progress: bool) -> dict:
-    """Fit and predict every fold for one segmenter setting (one seed).
-
-    Returns ``{"pred", "labels", "info"}``; ``info`` holds the fit times,
-    primitive counts, predict time and, on failure, ``error``.
-    """
-    from probseg.recordings import resample_recordings
-
-    args, recset, ts, eff_dt, name = ctx.args, ctx.recset, ctx.ts, ctx.eff_dt, ctx.name
-    n = len(recset)
-    cls = entry.cls
-    stitched = bool(getattr(cls, "trains_on_stitched", False))
-    pred: list = [None] * n
-    labels: list | None = [None] * n if getattr(cls, "has_labels", False) else None
-    info: dict = {"fit_times": [], "n_prims": [], "predict_s": 0.0, "synthetic": []}
-    for k, (train_idx, test_idx) in enumerate(
-        progress_bar(ctx.folds, desc=f"{entry.name} folds", unit="fold", disable=not progress)
-    ):
-        key = _fold_key(
-            args,
-            ctx.folder,
-            entry,
-            k,
-            [recset.recordings[i].name for i in test_idx],
-            eff_dt,
-            stitched,
-        )
-        if key in ctx.done:
-            rec = ctx.done[key]
-            for i in test_idx:
-                pred[i] = np.asarray(rec["pred"][str(i)], dtype=np.int64)
-                if labels is not None:
-                    labels[i] = rec["labels"][str(i)]
-            info["fit_times"].append(rec["fit_s"])
-            if rec.get("n_primitives") is not None:
-                info["n_prims"].append(rec["n_primitives"])
-            info["predict_s"] += rec["predict_s"]
-            if rec.get("synthetic_val_f") is not None:
-                info["synthetic"].append(rec["synthetic_val_f"])
-            ctx.reused += 1
-            continue
-        fold_predict_s = info["predict_s"]
-        train = resample_recordings(recset, train_idx)
-
-        def fit(model, train=train, k=k, stitched=stitched):
-            # every segmenter sees the fold's training recordings only;
-            # NeuralSegmenter.fit_recordings stitches its training tasks
-            # from a library of their segments (probseg.simreal)
-            with warnings.catch_warnings(record=True) as caught:
-                warnings.simplefilter("always")
-                model.fit_recordings(
-                    train, dt=eff_dt, n_stitched=args.stitched_n if stitched else None
-                )
-            for w in caught:  # short segments and rare labels, once each
-                note = f"{name} fold {k}: {w.message}"
-                if note not in ctx.result.notes:
-                    ctx.result.notes.append(note)
-
-        model, finfo = fit_timed(entry, fit)
-        if "error" in finfo:
-            info["error"] = f"fold {k}: {finfo['error']}"
-            break
-        info["fit_times"].append(finfo["fit_s"])
-        if finfo.get("n_primitives") is not None:
-            info["n_prims"].append(finfo["n_primitives"])
-        if finfo.get("synthetic_val_f") is not None:
-            info["synthetic"].append(finfo["synthetic_val_f"])
-        try:
-            for i in test_idx:
-                t0 = time.perf_counter()
-                dt_i = ts.dt_of(i) if eff_dt is None else eff_dt
-                pred[i] = model.predict([ts.X[i]], dt=dt_i)[0]
-                info["predict_s"] += time.perf_counter() - t0
-                if labels is not None:
-                    lab = model.predict_labels([ts.X[i]], dt=dt_i)[0]
-                    # a learned library names its primitives anew in every
-                    # fold; a supervised segmenter uses the recordings' labels
-                    shared = getattr(model, "supervised", False)
-                    labels[i] = list(lab) if shared else [f"fold{k}:{s}" for s in lab]
-        except Exception as exc:
-            info["error"] = f"fold {k}: predict: {describe_failure(exc)}"
-            break
-        if ctx.log is not None:
-            rec = {
-                "key": key,
-                "pred": {str(i): np.asarray(pred[i]).tolist() for i in test_idx},
-                "labels": {str(i): labels[i] for i in test_idx} if labels else None,
-                "fit_s": finfo["fit_s"],
-                "n_primitives": finfo.get("n_primitives"),
-                "synthetic_val_f": finfo.get("synthetic_val_f"),
-                "predict_s": info["predict_s"] - fold_predict_s,
-            }
-            with open(ctx.log, "a") as fh:
-                fh.write(json.dumps(rec, default=float) + "\n")
-    return {"pred": pred, "labels": labels, "info": info}
