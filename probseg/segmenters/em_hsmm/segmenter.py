@@ -156,6 +156,7 @@ class EMHSMMSegmenter(Segmenter):
 
     supervised = False
     has_labels = True
+    has_proba = True
     min_length = 3
 
     def __init__(
@@ -466,6 +467,27 @@ class EMHSMMSegmenter(Segmenter):
     def _predict(self, X, dt):
         lattice, paths = self._decode(X)
         return [lattice.boundaries(p) for p in paths]
+
+    def _predict_proba(self, X, dt):
+        """The exact posterior probability of a boundary at every sample.
+
+        The sum, over every segmentation of the candidate lattice and every
+        labelling, of the posterior of those that start a segment there (the
+        forward-backward marginals of the segments that start at each node);
+        zero off the candidate nodes.
+        """
+        lattice = self._lattice(X, int(self.min_duration_), int(self.max_duration_))
+        stats = SegmentStats(X, lattice, int(self.n_basis_), None)
+        params = self._params()
+        scores = em.segment_log_scores(stats, params)
+        _, gamma, _, _ = lattice.forward_backward(scores, params.log_pi, params.log_a)
+        out = [np.zeros(len(x)) for x in X]
+        seg_p = gamma.sum(axis=1)
+        inner = lattice.seg_start > 0
+        for n, o in enumerate(out):
+            mine = inner & (lattice.seg_traj == n)
+            np.add.at(o, lattice.seg_start[mine], seg_p[mine])
+        return [np.clip(o, 0.0, 1.0) for o in out]
 
     def _predict_labels(self, X, dt):
         _, paths = self._decode(X)
