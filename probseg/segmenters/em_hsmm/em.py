@@ -46,6 +46,7 @@ __all__ = [
     "m_step",
     "run_em",
     "init_params",
+    "init_from_labels",
     "kmeans",
     "segment_features",
     "hard_statistics",
@@ -319,20 +320,25 @@ def kmeans(features: np.ndarray, k: int, rng: np.random.Generator, n_iter: int =
         d2 = np.minimum(d2, np.sum((features - features[i]) ** 2, axis=1))
     c = np.array(centres)
     labels = np.zeros(n, dtype=np.int64)
+    f2 = np.einsum("ij,ij->i", features, features)
     for it in range(n_iter):
-        dist = ((features[:, None, :] - c[None]) ** 2).sum(axis=2)
+        # |f - c|^2 = |f|^2 - 2 f.c + |c|^2: one matrix product instead of an (n, k, d) array
+        dist = np.maximum(f2[:, None] - 2.0 * (features @ c.T) + np.einsum("ij,ij->i", c, c), 0.0)
         new = np.argmin(dist, axis=1)
         if it > 0 and np.array_equal(new, labels):
             break
         labels = new
-        for j in range(k):
-            members = labels == j
-            if members.any():
-                c[j] = features[members].mean(axis=0)
-            else:  # re-seed an empty cluster at the worst-fitted point
-                far = int(np.argmax(dist[np.arange(n), labels]))
-                c[j] = features[far]
-                labels[far] = j
+        counts = np.bincount(labels, minlength=k)
+        sums = np.stack(
+            [np.bincount(labels, weights=features[:, j], minlength=k) for j in range(c.shape[1])],
+            axis=1,
+        )
+        full = counts > 0
+        c[full] = sums[full] / counts[full, None]
+        for j in np.flatnonzero(~full):  # re-seed an empty cluster at the worst-fitted point
+            far = int(np.argmax(dist[np.arange(n), labels]))
+            c[j] = features[far]
+            labels[far] = j
     return labels
 
 
@@ -436,3 +442,44 @@ def merge_pair(params: HSMMParams, acc: Accumulator, a: int, b: int, priors: Pri
     p = HSMMParams(mu, sigma, params.noise.copy(), np.log(pi), np.log(tr), dm, ds)
     keep = [i for i in range(params.n_primitives) if i != b]
     return p.subset(keep)
+
+
+def init_from_labels(X, boundaries, labels, k: int, priors: Priors) -> HSMMParams:
+    """Parameters from labelled segmentations: one primitive per label (a hard M-step).
+
+    Every labelled segment is a segment of its own (a lattice whose only cuts
+    are the boundaries, one gap per segment, no duration limits), so the
+    start does not depend on the candidates: :func:`init_params` of those
+    segments gives each label's ProMP, its log-normal duration from the
+    labelled lengths, and the first and transition probabilities of the
+    label sequences.
+
+    Parameters
+    ----------
+    X : list of ndarray, each of shape (T_i, D)
+    boundaries : list of ndarray of int
+        Interior boundaries of each trajectory.
+    labels : list of list of int
+        Label index (``0 <= label < k``) of every segment, ``len(boundaries[i]) + 1``.
+    k : int
+        Number of labels (primitives).
+    priors : Priors
+        Its ``n_basis`` and ``width`` set the basis.
+    """
+    from .lattice import build_lattice
+
+    lengths = [len(x) for x in X]
+    lat = build_lattice([np.asarray(b) for b in boundaries], lengths, 1, 10**9, 1)
+    stats = SegmentStats(X, lat, priors.n_basis, priors.width)
+    paths = [
+        [int(lat.seg_index[n, j, 0]) for j in range(1, int(lat.n_last[n]) + 1)]
+        for n in range(lat.n_traj)
+    ]
+    for n, (q, lab) in enumerate(zip(paths, labels, strict=True)):
+        if len(q) != len(lab):
+            raise ValueError(
+                f"labels[{n}] has {len(lab)} entries for {len(q)} segments "
+                f"(boundaries[{n}] has {len(q) - 1})"
+            )
+    return init_params(stats, paths, [[int(v) for v in lab] for lab in labels], k, priors)
+
