@@ -21,9 +21,12 @@ scale of the movement of the training trajectories
 (:func:`probseg.signal.movement_dt`, which keeps at least 40 samples in the
 median training segment). aeon's segmenters are written in Python (numba for
 ClaSP and E-Agglo) and grow with the square of the length or worse, so a
-trajectory longer than ``max_samples`` working samples is cut into
-``ceil(n / max_samples)`` equal pieces segmented one by one (a piece's edge
-is never a boundary): the cost grows linearly with the length. Boundaries
+trajectory longer than ``P = max(max_samples, ceil(4 L))`` working samples
+(``L`` the median training segment, below) is cut into ``ceil(n / P)``
+equal pieces segmented one by one (a piece's edge is never a boundary): the
+cost grows linearly with the length, and as a piece holds at least about
+four segments, the cost per sample of the count-based segmenters does not
+depend on ``L``. Boundaries
 found at working index ``i`` map back to ``i k``.
 
 Number of segments and penalty
@@ -170,8 +173,8 @@ class AeonSegmenter(Segmenter):
         raises ``ValueError`` listing aeon's segmenters).
     n_segments : int, optional
         Segments of every trajectory (>= 1), for the segmenters that take a
-        count; None: from the median training segment (tuned), else aeon's
-        default.
+        count (the trajectory is then segmented whole, however long); None:
+        from the median training segment (tuned), else aeon's default.
     penalty : float or str, optional
         ``HMMSegmenter``: cost of a boundary in nats (> 0);
         ``EAggloSegmenter``: one of ``EAGGLO_PENALTIES``. None: tuned, else
@@ -187,7 +190,8 @@ class AeonSegmenter(Segmenter):
         Working rate: keep every ``downsample``-th sample (``"auto"``: the
         movement's scale of the training data).
     max_samples : int
-        Longest piece handed to aeon, in working samples (>= 20).
+        Longest piece handed to aeon, in working samples (>= 20), unless four
+        median training segments are longer.
     min_segment_s, min_segment_samples : float, int
         Shortest segment (BinSeg's ``min_size``, E-Agglo's initial blocks, the
         cap on the count), in seconds or data samples (samples win).
@@ -221,6 +225,8 @@ class AeonSegmenter(Segmenter):
     window_ : int or None
     min_size_ : int
         Shortest segment in working samples.
+    piece_samples_ : int
+        Longest piece handed to aeon, in working samples.
     smooth_, direction_smooth_ : float
         Smoothing widths in data samples.
     tuning_score_ : float or None
@@ -283,8 +289,9 @@ class AeonSegmenter(Segmenter):
 
     @classmethod
     def _get_test_params(cls) -> dict:
+        # the HMM: the fastest member that recovers the contract's easy sample
         return {
-            "estimator": "BinSegmenter",
+            "estimator": "HMMSegmenter",
             "smooth_samples": 2.0,
             "direction_smooth_samples": 10.0,
             "margin_samples": 10,
@@ -357,7 +364,8 @@ class AeonSegmenter(Segmenter):
 
     def _jobs(self, n: int, scale, penalty) -> list[tuple[int, int, dict]]:
         """The pieces ``(lo, hi, knobs)`` of a working signal of ``n`` samples."""
-        parts = int(np.ceil(n / int(self.max_samples)))
+        # a fixed count is the whole trajectory's: it is segmented in one piece
+        parts = 1 if self.n_segments is not None else int(np.ceil(n / int(self.piece_samples_)))
         edges = np.linspace(0, n, parts + 1).round().astype(int)
         jobs = []
         for lo, hi in zip(edges[:-1], edges[1:], strict=True):
@@ -432,6 +440,9 @@ class AeonSegmenter(Segmenter):
             None if boundaries is None else median_segment_length(boundaries, lengths) / k
         )
         L = self.median_segment_
+        self.piece_samples_ = int(self.max_samples)
+        if L is not None:
+            self.piece_samples_ = max(self.piece_samples_, int(np.ceil(4 * L)))
         if self.window is not None:
             self.window_ = int(self.window)
         elif L is not None and "period_length" in _init_names(cls):
