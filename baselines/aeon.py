@@ -59,9 +59,10 @@ the tuning margin ``margin_s``) picks, from the product of
   of ``EAGGLO_PENALTIES``;
 
 the candidate with the highest F (ties: the earliest, the most conservative).
-The same piece is never segmented twice with the same arguments (two scales
-often give the same count). Without boundaries (or with ``tune=False``)
-``"auto"`` features are ``"pos+vel"`` and the scale 1.
+The same piece is never segmented twice with the same arguments, and the
+greedy members serve every count of a piece from one run
+(:func:`~baselines.aeon_adapters.run_aeon_counts`). Without boundaries (or
+with ``tune=False``) ``"auto"`` features are ``"pos+vel"`` and the scale 1.
 
 Cost (``slow``)
 ---------------
@@ -69,8 +70,12 @@ Cost (``slow``)
 and, on an instance, says whether its estimator is slow (``SLOW``): ClaSP
 and E-Agglo compile numba code on their first call in a process (3-40 s),
 FLUSS too (stumpy, not installed here), Hidalgo runs 1000 Gibbs sweeps, and
-an unlisted class is assumed slow. Greedy Gaussian (about 0.1 s per
-sandwich task), information gain, BinSeg, the HMM and Random are not.
+an unlisted class is assumed slow. Greedy Gaussian, information gain, BinSeg,
+the HMM and Random are not. Measured on one thread (sandwich tasks of about
+8 s at 100 Hz; a 138 s recording at 120 Hz, working rate 30 Hz): predict
+230-370 ms per task and 8.7 s for the recording (greedy Gaussian), 160-170
+ms and 5.5 s (information gain), 20-25 ms and 0.5 s (BinSeg), 10 ms and
+0.13 s (HMM); fit with tuning on 60 tasks 3-34 s.
 """
 
 from __future__ import annotations
@@ -87,6 +92,7 @@ from .aeon_adapters import (
     EAGGLO_PENALTIES,
     aeon_class,
     aeon_segmenters,
+    init_arguments,
     run_aeon,
     run_aeon_counts,
     takes_count,
@@ -344,11 +350,9 @@ class AeonSegmenter(Segmenter):
             raise ValueError(f"max_samples must be an integer >= 20; got {m!r}")
         extra = self.estimator_params
         if extra is not None:
-            import inspect
-
             if not isinstance(extra, dict):
                 raise ValueError(f"estimator_params must be a dict or None; got {extra!r}")
-            known = set(inspect.signature(cls.__init__).parameters) - {"self"}
+            known = set(init_arguments(cls))
             bad = sorted(set(extra) - known)
             if bad:
                 raise ValueError(f"estimator_params: {name} has no {bad}; it takes {sorted(known)}")
@@ -445,7 +449,7 @@ class AeonSegmenter(Segmenter):
             self.piece_samples_ = max(self.piece_samples_, int(np.ceil(4 * L)))
         if self.window is not None:
             self.window_ = int(self.window)
-        elif L is not None and "period_length" in _init_names(cls):
+        elif L is not None and "period_length" in init_arguments(cls):
             self.window_ = max(3, int(round(L / 4)))
         else:
             self.window_ = None
@@ -515,9 +519,3 @@ class AeonSegmenter(Segmenter):
         return [
             self._segment(self._signal(x, self.features_), self.scale_, self.penalty_) for x in X
         ]
-
-
-def _init_names(cls) -> set[str]:
-    import inspect
-
-    return set(inspect.signature(cls.__init__).parameters) - {"self"}

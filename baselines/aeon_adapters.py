@@ -77,6 +77,7 @@ __all__ = [
     "boundaries_from_output",
     "first_component",
     "hmm_arguments",
+    "init_arguments",
     "run_aeon",
     "run_aeon_counts",
     "series_for",
@@ -136,7 +137,8 @@ def aeon_class(name) -> type:
     return cls
 
 
-def _signature(cls) -> dict[str, inspect.Parameter]:
+def init_arguments(cls) -> dict[str, inspect.Parameter]:
+    """The keyword arguments of ``cls.__init__`` by name."""
     return {
         k: p
         for k, p in inspect.signature(cls.__init__).parameters.items()
@@ -146,7 +148,7 @@ def _signature(cls) -> dict[str, inspect.Parameter]:
 
 def takes_count(cls) -> bool:
     """True when the segmenter takes a number of segments or change points."""
-    return cls.__name__ != "HMMSegmenter" and bool(set(_signature(cls)) & set(COUNT_ARGUMENTS))
+    return cls.__name__ != "HMMSegmenter" and bool(set(init_arguments(cls)) & set(COUNT_ARGUMENTS))
 
 
 def takes_penalty(cls) -> bool:
@@ -233,7 +235,7 @@ def hmm_arguments(z: np.ndarray, n_states: int, penalty: float) -> dict:
 # -------------------------------------------------------------------- call
 def _arguments(cls, n: int, knobs: dict, extra: dict) -> dict:
     """Constructor arguments of ``cls`` for a piece of ``n`` samples."""
-    sig = _signature(cls)
+    sig = init_arguments(cls)
     name = cls.__name__
     kw: dict = {}
     n_seg = knobs.get("n_segments")
