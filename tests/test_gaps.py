@@ -177,3 +177,17 @@ def test_cli_segment_refuses_a_gap_by_default_and_interpolates_when_told(tmp_pat
     assert (tmp_path / "run.segments.json").is_file()
     assert main(["segment", "--model", str(model), str(csv), "--max-gap-s", "0.1"]) == 2
     assert "--max-gap-s needs --nan interpolate" in capsys.readouterr().err
+
+
+def test_compare_real_refuses_a_gap_by_default_and_interpolates_when_told(tmp_path, capsys):
+    from benchmarks import compare
+
+    folder, _ = _folder_with_gap(tmp_path, [40, 41])
+    args = ["--real", str(folder), "--segmenters", "uniform", "--out", str(tmp_path / "res")]
+    args += ["--no-progress", "--no-report"]
+    assert compare.main(args) == 2
+    assert "rec0.csv: non-finite value" in capsys.readouterr().err
+    assert compare.main(args + ["--nan", "interpolate", "--max-gap-s", "0.1"]) == 0
+    assert (tmp_path / "res" / "compare.csv").is_file()
+    assert compare.main(args + ["--max-gap-s", "0.1"]) == 2
+    assert "--max-gap-s needs --nan interpolate" in capsys.readouterr().err

@@ -96,6 +96,19 @@ def build_parser(description: str | None = None) -> argparse.ArgumentParser:
     )
     ap.add_argument("--group-by", default=None, metavar="REGEX", help="CV groups from file names")
     ap.add_argument(
+        "--nan",
+        choices=["raise", "interpolate"],
+        default="raise",
+        help="missing samples in --real folders (probseg.gaps): refuse them, or interpolate "
+        "gaps up to --max-gap-s",
+    )
+    ap.add_argument(
+        "--max-gap-s",
+        type=float,
+        default=None,
+        help="with --nan interpolate: the longest gap filled (s; default 0.1)",
+    )
+    ap.add_argument(
         "--real-suite",
         default=None,
         metavar="ROOT",

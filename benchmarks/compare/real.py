@@ -63,7 +63,16 @@ def require_folder(path) -> Path:
     return folder
 
 
-def load_folder(folder: str):
+def nan_of(args) -> tuple:
+    """``(mode, max_gap_s)`` of ``--nan``/``--max-gap-s`` (the missing-samples policy)."""
+    mode = getattr(args, "nan", None) or "raise"
+    gap = getattr(args, "max_gap_s", None)
+    if mode == "raise" and gap is not None:
+        raise ValueError("--max-gap-s needs --nan interpolate")
+    return (mode, gap)
+
+
+def load_folder(folder: str, nan: tuple = ("raise", None)):
     """The :class:`~probseg.recording_set.RecordingSet` of ``folder``, read once per process.
 
     The cache is keyed by the names, sizes and modification times of the
@@ -82,14 +91,14 @@ def load_folder(folder: str):
             "must reach the data at the same path)"
         )
     stamp = tuple(sorted((p.name, p.stat().st_size, p.stat().st_mtime_ns) for p in path.iterdir()))
-    return _load_folder(str(path), stamp)
+    return _load_folder(str(path), stamp, tuple(nan))
 
 
 @functools.lru_cache(maxsize=8)
-def _load_folder(folder: str, stamp: tuple):
+def _load_folder(folder: str, stamp: tuple, nan: tuple):
     from probseg.recordings import load_recordings
 
-    return load_recordings(folder)
+    return load_recordings(folder, nan=nan[0], max_gap_s=nan[1])
 
 
 def _read_folds(path: Path) -> dict[str, dict]:
@@ -130,6 +139,8 @@ def _fold_key(args, folder: Path, entry, k, test_names, eff_dt, stitched) -> str
             "eff_dt": eff_dt,
             "stitched_n": args.stitched_n if stitched else None,
             "code": segmenter_code_id(entry.cls),
+            # only where it is not the default, so earlier logs stay valid
+            **({"nan": list(nan_of(args))} if nan_of(args) != ("raise", None) else {}),
         },
         sort_keys=True,
         default=str,
@@ -182,6 +193,7 @@ class FoldJob:
     stitched_n: int | None
     want_proba: bool  # compute predict_proba for the report's traces
     show_tracebacks: bool = False
+    nan: tuple = ("raise", None)  # the missing-samples policy of the folder (probseg.gaps)
 
 
 def fold_job(job: FoldJob) -> dict:
@@ -196,7 +208,7 @@ def fold_job(job: FoldJob) -> dict:
     from probseg.recordings import resample_recordings
 
     set_show_tracebacks(job.show_tracebacks)
-    recset = load_folder(job.folder)
+    recset = load_folder(job.folder, job.nan)
     entry, k = job.entry, job.k
     train = resample_recordings(recset, job.train_idx)
     notes: list[str] = []
@@ -334,7 +346,7 @@ class _FolderPlan:
 def _plan_folder(args, path, entries, done) -> _FolderPlan:
     """Load a folder, build its test set and margins, and list the folds left to run."""
     folder = require_folder(path)
-    recset = load_folder(str(folder.resolve()))
+    recset = load_folder(str(folder.resolve()), nan_of(args))
     folds = recset.folds(args.group_by)
     name = library_name(str(folder))
     n = len(recset)
@@ -407,6 +419,7 @@ def _plan_folder(args, path, entries, done) -> _FolderPlan:
                     args.stitched_n if stitched else None,
                     want_proba,
                     fitting.SHOW_TRACEBACKS,
+                    nan_of(args),
                 )
                 plan.pending.append((key, job))
             per_seed.append(keys)
