@@ -10,8 +10,8 @@ import numpy as np
 from probseg.promp import ProMP
 from probseg.segmenters.base import Segmenter
 
-from . import em, search
-from .candidates import candidate_cuts
+from . import em, search, supervision
+from .candidates import CandidateSources, parse_sources, read_proposal, sources_of
 from .lattice import Lattice, build_lattice
 from .scoring import SegmentStats
 
@@ -75,6 +75,21 @@ class EMHSMMSegmenter(Segmenter):
         and crossings), e.g. 3 for Cartesian positions followed by a measured
         force, whose noise would otherwise set the speed minima; the ProMPs
         still model every column. None: all columns.
+    candidates : str or list
+        Source of the cuts (:mod:`.candidates`): ``"speed"`` (default),
+        ``"kinematic"`` (also acceleration and direction extrema: blended
+        boundaries), ``"grid"``, the path of a saved model file with
+        ``predict_proba`` (its boundary peaks; its bytes are kept in
+        ``proposal_model_`` and saved with this model), or a list (the union:
+        ``["speed", "model.npz"]`` is the hybrid). Dense sources need larger
+        ``max_span`` and ``max_candidates``.
+    proposal_threshold : float
+        Lowest peak of the model file's boundary probability that is a candidate.
+    init : {"kmeans", "labels"}
+        ``"kmeans"`` (default): unsupervised, given boundaries and labels are
+        ignored. ``"labels"``: semi-supervised (:mod:`.supervision`), ``fit``
+        needs boundaries and labels: one primitive per label, started from its
+        labelled segments and refined by EM; the primitives keep the labels.
     transitions : bool
         Learn a transition matrix (HSMM); False: every segment draws its
         primitive from one categorical distribution.
@@ -152,6 +167,10 @@ class EMHSMMSegmenter(Segmenter):
     smooth_ : float
     space_ : str
     dof_names_ : list of str or None
+    label_names_ : list of str or None
+        With ``init="labels"``: the name (training label) of every primitive.
+    proposal_model_ : ndarray of uint8 or None
+        Bytes of the candidates' model file (``proposal_sha256_``: their hash).
     """
 
     supervised = False
@@ -178,6 +197,9 @@ class EMHSMMSegmenter(Segmenter):
         max_candidates: int = 40,
         crossings: bool = False,
         candidate_columns: int | None = None,
+        candidates: str | list = "speed",
+        proposal_threshold: float = 0.05,
+        init: str = "kmeans",
         transitions: bool = True,
         n_iter: int = 100,
         tol: float = 1e-5,
@@ -211,6 +233,9 @@ class EMHSMMSegmenter(Segmenter):
         self.max_candidates = max_candidates
         self.crossings = crossings
         self.candidate_columns = candidate_columns
+        self.candidates = candidates
+        self.proposal_threshold = proposal_threshold
+        self.init = init
         self.transitions = transitions
         self.n_iter = n_iter
         self.tol = tol
@@ -284,6 +309,8 @@ class EMHSMMSegmenter(Segmenter):
             raise ValueError("cov_prior_strength must be > 0 (it keeps the covariances SPD)")
         if self.dur_std_floor <= 0:
             raise ValueError("dur_std_floor must be > 0")
+        parse_sources(self.candidates)
+        supervision.check_settings(self.init, self.n_primitives, self.proposal_threshold)
 
     def _basis_grid(self) -> list[int]:
         grid = self.n_basis if isinstance(self.n_basis, list | tuple) else [self.n_basis]
@@ -322,11 +349,14 @@ class EMHSMMSegmenter(Segmenter):
         """Learn the library and segmentation from unlabelled trajectories.
 
         Boundaries and labels (given, or carried by a data set) are ignored:
-        the learner is unsupervised.
+        the learner is unsupervised, unless ``init="labels"``, which needs them
+        (see :mod:`.supervision`).
 
         Parameters
         ----------
         X : list of ndarray, each of shape (T_i, D), or SegmentationDataset
+        boundaries : list of ndarray of int, optional
+        labels : list of list of str, optional
         dt : float, optional
 
         Returns
@@ -336,33 +366,31 @@ class EMHSMMSegmenter(Segmenter):
         from probseg.data import SegmentationDataset
 
         space, names = (self.view or "cartesian"), None
+        labelled = self.init == "labels"
         if isinstance(X, SegmentationDataset):
             v, dt = self._dataset_view(X, dt)
             space, names = v, list(X.dof_names[v])
-            X = X.trajectories(v)  # the data set's boundaries and labels are never used
+            if labelled:
+                boundaries = X.boundaries if boundaries is None else boundaries
+                labels = X.labels if labels is None else labels
+            X = X.trajectories(v)  # boundaries and labels are used with init="labels" only
+        if not labelled:
+            boundaries = labels = None
+        elif boundaries is None or labels is None:
+            raise ValueError("init='labels' needs boundaries and labels in fit (or a data set)")
         self.n_dofs_ = None  # a failed fit leaves no fitted-looking model
-        super().fit(X, None, None, dt)
+        super().fit(X, boundaries, labels, dt)
         self.space_ = space if space in ("joint", "cartesian") else "cartesian"
         self.dof_names_ = names
         return self
 
-    def _lattice(self, X, min_dur: int, max_dur: int) -> Lattice:
-        c = self.candidate_columns
-        if c is not None and c > X[0].shape[1]:
-            raise ValueError(
-                f"candidate_columns={c} but the trajectories have {X[0].shape[1]} columns"
-            )
-        cuts = [
-            candidate_cuts(
-                x if c is None else x[:, :c],
-                float(self.candidate_threshold),
-                int(self.spacing_),
-                float(self.smooth_),
-                int(self.max_candidates),
-                bool(self.crossings),
-            )
-            for x in X
-        ]
+    def _sources(self) -> CandidateSources:
+        """The candidate sources at the fitted spacing and smoothing."""
+        return sources_of(self)
+
+    def _lattice(self, X, min_dur: int, max_dur: int, cuts=None) -> Lattice:
+        if cuts is None:
+            cuts = self._sources().cuts(X, getattr(self, "dt_", None))
         return build_lattice(cuts, [len(x) for x in X], min_dur, max_dur, int(self.max_span))
 
     def _fit(self, X, boundaries, labels, dt) -> None:
@@ -384,7 +412,10 @@ class EMHSMMSegmenter(Segmenter):
             )
         # a DoF that never moves gets a small positive scale (documented fallback)
         var = np.maximum(var, 1e-6 * var.max())
+        cuts, labelled = self._training_cuts(X, boundaries, labels, dt, int(min_dur))
         ctx = {
+            "cuts": cuts,
+            "labelled": labelled,
             "var": var,
             "scale": np.sqrt(var),
             "min_dur": int(min_dur),
@@ -428,6 +459,7 @@ class EMHSMMSegmenter(Segmenter):
         self.dur_mean_ = params.dur_mean
         self.dur_std_ = params.dur_std
         self.counts_ = best["count"][order]
+        self.label_names_ = None if labelled is None else [labelled["names"][i] for i in order]
         self.history_ = [float(h) for h in best["history"]]
         self.log_likelihood_ = float(best["log_likelihood"])
         self.objective_ = float(best["history"][-1])
@@ -443,6 +475,19 @@ class EMHSMMSegmenter(Segmenter):
                 f"(tol={self.tol}); raise n_iter for a converged library",
                 stacklevel=3,
             )
+
+    def _training_cuts(self, X, boundaries, labels, dt, min_dur: int):
+        """Training cuts (the model file read, its bytes kept) and the labelled data."""
+        for i, x in enumerate(X):
+            if len(x) < min_dur:
+                raise ValueError(
+                    f"X[{i}] has {len(x)} samples, fewer than the shortest segment "
+                    f"(min_duration = {min_dur} samples); drop it or lower min_duration"
+                )
+        self._proposal, self.proposal_model_, self.proposal_sha256_ = read_proposal(self.candidates)
+        if self.init != "labels":
+            return self._sources().cuts(X, dt), None
+        return supervision.labelled_cuts(self._sources(), X, boundaries, labels, dt)
 
     # ----------------------------------------------------------- helpers
     def _params(self) -> em.HSMMParams:
@@ -491,13 +536,15 @@ class EMHSMMSegmenter(Segmenter):
 
     def _predict_labels(self, X, dt):
         _, paths = self._decode(X)
-        return [[f"p{k}" for _, k in p] for p in paths]
+        names = self.primitive_names
+        return [[names[k] for _, k in p] for p in paths]
 
     @property
     def primitive_names(self) -> list[str]:
-        """Names of the learned primitives, ``["p0", "p1", ...]``."""
+        """Names of the learned primitives: ``["p0", "p1", ...]``, or the training labels."""
         self._check_fitted()
-        return [f"p{k}" for k in range(int(self.n_primitives_))]
+        given = getattr(self, "label_names_", None)
+        return list(given) if given else [f"p{k}" for k in range(int(self.n_primitives_))]
 
     def promps(self) -> dict[str, ProMP]:
         """The learned ProMPs by primitive name."""
@@ -646,7 +693,7 @@ def _run_one(job) -> dict:
         n_basis=b,
         transitions=bool(seg.transitions),
     )
-    lattice = seg._lattice(X, min_dur, user_max)
+    lattice = seg._lattice(X, min_dur, user_max, ctx["cuts"])
     stats = SegmentStats(X, lattice, b, None)
     cache: dict = {}
 
@@ -655,13 +702,19 @@ def _run_one(job) -> dict:
         if hi >= int(lattice.seg_length.max()):
             return None
         if hi not in cache:
-            lat = seg._lattice(X, min_dur, hi)
+            lat = seg._lattice(X, min_dur, hi, ctx["cuts"])
             cache[hi] = (lat, SegmentStats(X, lat, b, None))
         return cache[hi]
 
     rngs = [np.random.default_rng([int(seg.seed), r, b]) for r in range(int(seg.n_restarts))]
     log: list[dict] = []
-    if seg.n_primitives is None:
+    if ctx["labelled"] is not None:
+        cfg = {"n_iter": int(seg.n_iter), "tol": float(seg.tol), "n_obs": n_obs}
+        res, score, lattice, rec = supervision.refine_from_labels(
+            X, lattice, stats, priors, ctx["labelled"], cfg, rebuild
+        )
+        log.append(rec)
+    elif seg.n_primitives is None:
         cfg = search.SearchSettings(
             init_primitives=int(seg.init_primitives),
             init_trajectories=int(seg.init_trajectories),

@@ -1,0 +1,133 @@
+"""The semi-supervised EM/HSMM fit: one primitive per training label, refined by EM.
+
+With ``init="labels"``, :class:`~probseg.segmenters.em_hsmm.EMHSMMSegmenter`
+learns from labelled training trajectories:
+
+1. **Lattice.** The candidate cuts of every training trajectory (its
+   ``candidates`` sources) are joined by the training boundaries and the
+   cuts one candidate spacing either side of each (:func:`forced_cuts`),
+   which are kept whatever the spacing and the cap: the labelled
+   segmentation is a path of the lattice (when its segments respect the
+   duration limits and ``max_span``), and EM may move a boundary by one spacing.
+2. **Start** (:func:`~probseg.segmenters.em_hsmm.em.init_from_labels`). The
+   labelled segments, each its own segment, give a hard M-step: per label a
+   ProMP (ridge weights, their mean and prior-shrunk covariance), a
+   log-normal duration from the labelled lengths, and first and transition
+   probabilities counted from the label sequences.
+3. **Refinement.** EM at that number of primitives (no removal, no moves)
+   over the training lattices, cut down to the durations the start supports
+   (as the unsupervised search does); the result's BIC compares basis sizes.
+
+The primitives keep their labels' names.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import em, search
+
+__all__ = [
+    "check_settings",
+    "label_vocabulary",
+    "forced_cuts",
+    "labelled_cuts",
+    "refine_from_labels",
+]
+
+#: the values of the ``init`` setting
+INITS = ("kmeans", "labels")
+
+
+def check_settings(init, n_primitives, proposal_threshold) -> None:
+    """Validate ``init`` (with ``n_primitives``) and ``proposal_threshold``."""
+    v = proposal_threshold
+    if isinstance(v, bool) or not isinstance(v, int | float) or not (0 <= v < 1):
+        raise ValueError(f"proposal_threshold must be a number in [0, 1); got {v!r}")
+    if init not in INITS:
+        raise ValueError(f"init must be one of {INITS}; got {init!r}")
+    if init == "labels" and n_primitives is not None:
+        raise ValueError(
+            "init='labels' takes the number of primitives from the training labels; "
+            f"leave n_primitives None (got {n_primitives})"
+        )
+
+
+def label_vocabulary(labels: list) -> tuple[list[str], list[list[int]]]:
+    """The sorted label names and every trajectory's labels as indices into them."""
+    names = sorted({str(s) for lab in labels for s in lab})
+    index = {n: i for i, n in enumerate(names)}
+    return names, [[index[str(s)] for s in lab] for lab in labels]
+
+
+def forced_cuts(boundaries: list, lengths: list, spacing: int) -> list[np.ndarray]:
+    """The training boundaries and the cuts ``spacing`` samples either side (interior ones)."""
+    out = []
+    for b, t in zip(boundaries, lengths, strict=True):
+        b = np.asarray(b, dtype=np.int64)
+        c = np.unique(np.concatenate([b, b - int(spacing), b + int(spacing)]))
+        out.append(c[(c > 0) & (c < int(t))])
+    return out
+
+
+def labelled_cuts(sources, X, boundaries, labels, dt) -> tuple[list, dict]:
+    """Training cuts with the labelled boundaries forced in (step 1), and the labelled data.
+
+    Parameters
+    ----------
+    sources : CandidateSources
+    X : list of ndarray, each of shape (T_i, D)
+    boundaries : list of ndarray of int
+    labels : list of list of str
+    dt : float or None
+
+    Returns
+    -------
+    cuts : list of ndarray of int64
+    labelled : dict
+        ``names`` (sorted labels), ``labels`` (indices), ``boundaries``, ``k``.
+    """
+    names, index = label_vocabulary(labels)
+    forced = forced_cuts(boundaries, [len(x) for x in X], int(sources.spacing))
+    cuts = sources.cuts(X, dt, forced)
+    return cuts, {"names": names, "labels": index, "boundaries": boundaries, "k": len(names)}
+
+
+def refine_from_labels(X, lattice, stats, priors, labelled: dict, cfg: dict, rebuild):
+    """Steps 2-3 of the module docstring at one basis size.
+
+    Parameters
+    ----------
+    X : list of ndarray, each of shape (T_i, D)
+    lattice, stats
+        The training lattice (with the forced cuts) and its statistics.
+    priors : em.Priors
+    labelled : dict
+        ``boundaries`` (list of int arrays), ``labels`` (lists of indices) and
+        ``k`` (number of labels).
+    cfg : dict
+        ``n_iter``, ``tol``, ``n_obs``.
+    rebuild : callable
+        Maps a duration range to a smaller ``(lattice, stats)`` or None (see
+        :func:`~probseg.segmenters.em_hsmm.search.select_model`).
+
+    Returns
+    -------
+    result : em.EMResult
+    score : float
+        Its BIC.
+    lattice : Lattice
+        The lattice of the result.
+    record : dict
+        One search-log entry.
+    """
+    k = int(labelled["k"])
+    # without transitions (priors.transitions False) the hard M-step gives rows of A equal to pi
+    p0 = em.init_from_labels(X, labelled["boundaries"], labelled["labels"], k, priors)
+    new = rebuild(search.duration_support(p0))
+    if new is not None:
+        lattice, stats = new
+    res = em.run_em(stats, lattice, p0, priors, cfg["n_iter"], cfg["tol"], cfg["n_obs"])
+    score = search.bic(res, stats.n_dofs, stats.n_basis, priors.transitions)
+    record = {**search._record("labels", res, score, accepted=True), "restart": 0}
+    return res, score, lattice, record
