@@ -19,6 +19,7 @@ __all__ = ["EMHSMMSegmenter"]
 
 #: the largest duration (samples) meaning "unlimited"
 _NO_LIMIT = 10**9
+_CLOSED_FORM = ("closed_form", "lognormal", "gaussian")  # engine, duration, emission
 
 
 class EMHSMMSegmenter(Segmenter):
@@ -120,6 +121,10 @@ class EMHSMMSegmenter(Segmenter):
         (> 0 keeps every transition possible on new data).
     dur_std_floor : float
         Lower bound of the log-duration standard deviation.
+    engine, duration, emission, device : str
+        ``engine="pyro"`` fits the Pyro model (:mod:`.pyro_model`; ``duration``
+        ``"lognormal"``, ``"gamma"``, ``"negbinomial"`` or a callable, ``emission``
+        ``"gaussian"`` or ``"student_t"``) by MAP on ``device`` (:mod:`.pyro_fit`).
     view : str, optional
         View of a SegmentationDataset (default ``"cartesian"``); ``"joint"``
         learns in joint space.
@@ -212,6 +217,10 @@ class EMHSMMSegmenter(Segmenter):
         noise_floor: float = 1e-2,
         pseudocount: float = 0.5,
         dur_std_floor: float = 0.02,
+        engine: str = "closed_form",
+        duration="lognormal",
+        emission: str = "gaussian",
+        device: str = "auto",
         view: str | None = None,
         n_jobs: int = 1,
         seed: int = 0,
@@ -248,6 +257,8 @@ class EMHSMMSegmenter(Segmenter):
         self.noise_floor = noise_floor
         self.pseudocount = pseudocount
         self.dur_std_floor = dur_std_floor
+        self.engine, self.duration, self.emission = engine, duration, emission
+        self.device = device
         self.view = view
         self.n_jobs = n_jobs
         self.seed = seed
@@ -469,7 +480,8 @@ class EMHSMMSegmenter(Segmenter):
         self.min_duration_ = int(min_dur)
         self.max_duration_ = int(best["max_duration"])
         self.n_train_segments_ = float(best["count"].sum())
-        if not best["converged"]:
+        self.pyro_sites_ = best.get("sites")  # a Pyro fit's other sites, in this order
+        if not best["converged"] and self.engine == "closed_form":
             warnings.warn(
                 f"EM stopped after n_iter={self.n_iter} iterations without converging "
                 f"(tol={self.tol}); raise n_iter for a converged library",
@@ -501,11 +513,18 @@ class EMHSMMSegmenter(Segmenter):
             np.asarray(self.dur_std_),
         )
 
-    def _decode(self, X):
+    def _scored(self, X):
+        """Lattice, parameters and segment log-scores under the fitted model."""
         lattice = self._lattice(X, int(self.min_duration_), int(self.max_duration_))
         stats = SegmentStats(X, lattice, int(self.n_basis_), None)
-        params = self._params()
-        scores = em.segment_log_scores(stats, params)
+        if getattr(self, "pyro_sites_", None) is None:
+            return lattice, self._params(), em.segment_log_scores(stats, self._params())
+        from . import pyro_fit
+
+        return lattice, self._params(), pyro_fit.fitted_scores(self, stats)
+
+    def _decode(self, X):
+        lattice, params, scores = self._scored(X)
         paths, _ = lattice.viterbi(scores, params.log_pi, params.log_a)
         return lattice, paths
 
@@ -521,10 +540,7 @@ class EMHSMMSegmenter(Segmenter):
         forward-backward marginals of the segments that start at each node);
         zero off the candidate nodes.
         """
-        lattice = self._lattice(X, int(self.min_duration_), int(self.max_duration_))
-        stats = SegmentStats(X, lattice, int(self.n_basis_), None)
-        params = self._params()
-        scores = em.segment_log_scores(stats, params)
+        lattice, params, scores = self._scored(X)
         _, gamma, _, _ = lattice.forward_backward(scores, params.log_pi, params.log_a)
         out = [np.zeros(len(x)) for x in X]
         seg_p = gamma.sum(axis=1)
@@ -568,11 +584,7 @@ class EMHSMMSegmenter(Segmenter):
         float
             Summed over the trajectories.
         """
-        Xc, _, _ = self._prepare(X, dt)
-        lattice = self._lattice(Xc, int(self.min_duration_), int(self.max_duration_))
-        stats = SegmentStats(Xc, lattice, int(self.n_basis_), None)
-        params = self._params()
-        scores = em.segment_log_scores(stats, params)
+        lattice, params, scores = self._scored(self._prepare(X, dt)[0])
         log_z, _, _, _ = lattice.forward_backward(scores, params.log_pi, params.log_a)
         return float(log_z.sum())
 
@@ -587,10 +599,9 @@ class EMHSMMSegmenter(Segmenter):
 
     def pyro_model(self):
         """The learned model as a Pyro program (:class:`.pyro_model.PyroHSMM`)."""
-        from .pyro_model import PyroHSMM
+        from . import pyro_fit
 
-        self._check_fitted()
-        return PyroHSMM(self._params(), int(self.n_basis_), None)
+        return pyro_fit.fitted_program(self)
 
     def sample_trajectory(self, n_segments: int, seed=None):
         """Generate a trajectory from the learned model (see :meth:`PyroHSMM.sample_trajectory`).
@@ -706,6 +717,10 @@ def _run_one(job) -> dict:
             cache[hi] = (lat, SegmentStats(X, lat, b, None))
         return cache[hi]
 
+    if (seg.engine, seg.duration, seg.emission) != _CLOSED_FORM:
+        from . import pyro_fit
+
+        return pyro_fit.run_one(seg, X, ctx, b, lattice, stats, priors)
     rngs = [np.random.default_rng([int(seg.seed), r, b]) for r in range(int(seg.n_restarts))]
     log: list[dict] = []
     if ctx["labelled"] is not None:
