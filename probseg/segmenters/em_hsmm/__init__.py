@@ -45,9 +45,28 @@ Inference
   merge moves accepted by BIC; several restarts and a small grid of basis
   sizes, the best BIC kept.
 * Prediction: the Viterbi (MAP) segmentation and its primitives.
-* Pyro (:mod:`.pyro_model`): the generative program and the scoring
-  program (``pyro.factor`` of the forward recursion), which the tests check
-  against the numpy E-step and against brute-force enumeration.
+
+The model in Pyro (``engine="pyro"``)
+-------------------------------------
+* :mod:`.pyro_model`: the HSMM as a Pyro program with priors on every
+  parameter (the closed form's), whose duration law (``duration=``:
+  ``"lognormal"``, ``"gamma"``, ``"negbinomial"`` or a callable returning a
+  torch distribution over lengths) and segment density (``emission=``:
+  ``"gaussian"``, or ``"student_t"``, the multivariate Student-t with the
+  ProMP marginal covariance as scale matrix, a per-segment scale mixture)
+  can be exchanged; also the generative program and a full-covariance
+  scoring program for checks.
+* :mod:`.torch_lattice`: the segmentation summed out exactly by the
+  semi-Markov forward recursion in torch, batched over trajectories on the
+  same lattice; segment and boundary posteriors are the gradient of
+  ``log Z`` (autograd), equal to the numpy forward-backward's.
+* :mod:`.pyro_fit`: MAP by L-BFGS on the log joint read from
+  ``poutine.trace``, one code path for any model; ``device="auto"`` runs it
+  on a GPU where torch has one. It fits a fixed ``n_primitives`` from the
+  same k-means start as the closed form (the BIC search and
+  ``init="labels"`` run on the closed form only) and reaches the closed
+  form's optimum on the default model (tested); the closed form stays the
+  default and the fast path.
 
 References
 ----------
@@ -68,6 +87,8 @@ Usage::
     boundaries = seg.predict(test)
     labels = seg.predict_labels(test)                   # "p0", "p1", ...
     library = seg.to_library()                          # for probseg.stitch
+    robust = EMHSMMSegmenter(n_primitives=8, engine="pyro", duration="gamma",
+                             emission="student_t").fit(train)   # fitted through Pyro
 """
 
 from .segmenter import EMHSMMSegmenter

@@ -60,7 +60,14 @@ from pyro.infer.autoguide.initialization import InitMessenger, init_to_median, i
 from torch.distributions import transform_to
 
 from . import em, search
-from .pyro_model import Component, HSMMModel, LDLTransform, duration_log_prob
+from .pyro_model import (
+    Component,
+    HSMMModel,
+    LDLTransform,
+    duration_log_prob,
+    duration_piece,
+    emission_piece,
+)
 from .torch_lattice import ModelDomainError, TorchLattice, TorchSegments
 
 __all__ = ["resolve_device", "MAPFit", "fit_map", "fit_segmenter_model", "bic", "fitted_scores"]
@@ -365,8 +372,8 @@ def check_settings(seg) -> None:
     if seg.engine not in ENGINES:
         raise ValueError(f"engine must be one of {ENGINES}; got {seg.engine!r}")
     resolve_device(seg.device)
-    priors = em.Priors(1.0, np.ones(1), 1.0, np.ones(1), float(seg.dur_std_floor), 2)
-    model = HSMMModel(1, 1, 2, priors, seg.duration, seg.emission)  # validates the pieces
+    duration_piece(seg.duration, float(seg.dur_std_floor))
+    emission_piece(seg.emission)
     if seg.engine == "closed_form":
         raise ValueError(
             f"duration={seg.duration!r}, emission={seg.emission!r} have no closed-form "
@@ -378,7 +385,6 @@ def check_settings(seg) -> None:
             "n_primitives and init='kmeans' (the BIC search over the number of primitives "
             "and init='labels' run on engine='closed_form' only)"
         )
-    del model
 
 
 def fit_segmenter_model(seg, X, lattice, stats, priors, p0: em.HSMMParams, n_obs: int) -> MAPFit:

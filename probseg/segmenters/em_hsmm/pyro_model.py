@@ -1,9 +1,9 @@
 """The ProMP hidden semi-Markov model as Pyro programs: the model that is fitted, and its uses.
 
 :class:`HSMMModel` is the model itself, with priors on every parameter; the
-MAP fit of :mod:`.pyro_fit` (``engine="pyro"``) runs it through an
-``AutoDelta`` guide and ``Trace_ELBO``, so a model changed here (another
-duration law, another emission) is fitted by the same code::
+MAP fit of :mod:`.pyro_fit` (``engine="pyro"``) ascends its log joint as read
+from ``poutine.trace``, whatever sites the model declares, so a model changed
+here (another duration law, another emission) is fitted by the same code::
 
     pi           ~ Dirichlet(1 + c)                       first primitive     (K,)
     A[l]         ~ Dirichlet(1 + c)                       transitions         (K, K)
@@ -43,6 +43,12 @@ It is the segment-level scale mixture: every segment draws its own
 precision ``lambda ~ Gamma(df / 2, df / 2)`` and its samples from
 ``N(Psi mu_k, S_k / lambda)``, so one aberrant segment is explained by a
 small ``lambda`` instead of inflating the shared noise and the covariances.
+The choice (rather than a Student-t per sample) keeps the density exact in
+closed form from the same two terms as the Gaussian (the Mahalanobis term
+and ``log |S_k|``). Over a whole segment of ``L D`` values, ``df`` also
+absorbs how much the segments' residual variance differs (with a basis that
+does not fit every segment equally well, ``df`` comes out small), so the
+fitted ``R`` and ``Sigma`` are scales, not the Gaussian's covariances.
 
 :class:`PyroHSMM` holds a fitted model's parameters and gives two programs:
 

@@ -95,7 +95,7 @@ class EMHSMMSegmenter(Segmenter):
         Learn a transition matrix (HSMM); False: every segment draws its
         primitive from one categorical distribution.
     n_iter : int
-        Cap on the EM iterations of one run.
+        Cap on the EM iterations of one run (Pyro: rounds of 50 L-BFGS steps).
     tol : float
         Convergence: the objective grew by less than ``tol`` nats per sample.
     n_restarts : int
