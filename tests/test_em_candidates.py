@@ -278,6 +278,8 @@ def test_bad_candidate_settings_name_the_input(toy_data, tmp_path):
     missing = tmp_path / "nothing.npz"
     with pytest.raises(ValueError, match=f"model file {missing} does not exist"):
         EMHSMMSegmenter(candidates=str(missing), **FAST).fit(train)
+    with pytest.raises(ValueError, match="given as a str"):
+        EMHSMMSegmenter(candidates=tmp_path / "model.npz", **FAST).fit(train)
     with pytest.raises(ValueError, match="at most one model file"):
         EMHSMMSegmenter(candidates=["a.npz", "b.npz"], **FAST).fit(train)
     uni = get_segmenter("uniform").fit(train)

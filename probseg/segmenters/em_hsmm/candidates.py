@@ -309,9 +309,10 @@ def parse_sources(spec) -> tuple[list[str], str | None]:
     names: list[str] = []
     models: list[str] = []
     for item in items:
-        if not isinstance(item, str | os.PathLike):
-            raise ValueError(f"candidates: {item!r} is not a source name or a path")
-        text = os.fspath(item)
+        if not isinstance(item, str):
+            # settings are saved as JSON: a path object would not survive save()
+            raise ValueError(f"candidates: {item!r} is not a source name or a path given as a str")
+        text = item
         if text in SOURCES:
             if text not in names:
                 names.append(text)
