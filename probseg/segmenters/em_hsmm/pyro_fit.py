@@ -163,7 +163,9 @@ class _Coordinates:
         _, first, xi, count = marg
         self.model, self.anchor, self.supports = model, anchor, supports
         n_seg = max(float(count.sum()), 1.0)
-        self.w = torch.sqrt(n_obs / count.clamp_min(1.0))  # (K,)
+        # a nearly unused primitive is flat, but huge steps would leave float64's range
+        floor = max(1.0, 0.1 * n_seg / count.shape[0])
+        self.w = torch.sqrt(n_obs / count.clamp_min(floor))  # (K,)
         self.chol = torch.linalg.cholesky(anchor["sigma"])
         self.z = {k: torch.zeros_like(v, requires_grad=True) for k, v in anchor.items()}
         self.base, self.scale = {}, {}
@@ -198,11 +200,18 @@ class _Coordinates:
         z, w = self.z, self.w
         out = {
             "mu": self.anchor["mu"] + (self.chol @ (z["mu"] * w[:, None])[..., None])[..., 0],
-            "sigma": self.chol @ LDLTransform()(z["sigma"] * w[:, None, None]) @ self.chol.mT,
+            "sigma": self.chol
+            @ LDLTransform()(_soft(z["sigma"] * w[:, None, None]))
+            @ self.chol.mT,
         }
         for name, base in self.base.items():
             out[name] = transform_to(self.supports[name])(base + self.scale[name] * z[name])
         return out
+
+
+def _soft(x, cap: float = 10.0):
+    """``x`` near 0, at most ``cap`` in size: a round moves ``Sigma`` by at most ``e^cap``."""
+    return cap * torch.tanh(x / cap)
 
 
 def _marginals(model, segments, lattice, values, params):
@@ -272,7 +281,7 @@ def fit_map(
                 max_iter=steps,
                 max_eval=4 * steps,
                 tolerance_grad=1e-12,
-                tolerance_change=0.1 * float(tol),
+                tolerance_change=0.0,  # a round runs to its end: the rounds test convergence
                 history_size=50,
                 line_search_fn="strong_wolfe",
             )

@@ -196,34 +196,33 @@ class TorchSegments:
         self.proj = torch.as_tensor(stats.proj, **tt)  # (n, D, B)
         self.sq = torch.as_tensor(stats.sq, **tt)  # (n, D)
         self.length = torch.as_tensor(stats.length, **tt)  # (n,)
-        glen = [length for length, _ in stats.groups]
+        # groups (segments of one length) ordered so that every bucket (groups whose
+        # counts round up to the same power of two) is a contiguous range of them
+        sizes = np.array([len(idx) for _, idx in stats.groups])
+        pad = 2 ** np.ceil(np.log2(sizes)).astype(np.int64)
+        groups = [stats.groups[g] for g in np.argsort(pad, kind="stable")]
+        pad = np.sort(pad, kind="stable")
+        glen = [length for length, _ in groups]
         self.gram = torch.as_tensor(
             np.stack([basis(length, self.n_basis, stats.width)[1] for length in glen]), **tt
         )  # (G, B, B)
         gid = np.empty(n, dtype=np.int64)
-        for g, (_, idx) in enumerate(stats.groups):
+        for g, (_, idx) in enumerate(groups):
             gid[idx] = g
         self.gid = torch.as_tensor(gid, device=dev)
-        self.glength = torch.as_tensor(np.array(glen, dtype=np.float64), **tt)
-        # buckets: groups whose counts round up to the same power of two
-        sizes = np.array([len(idx) for _, idx in stats.groups])
-        pad = 2 ** np.ceil(np.log2(sizes)).astype(np.int64)
         self.buckets = []
         order = []
         for p in np.unique(pad):
             gs = np.flatnonzero(pad == p)
             table = np.full((len(gs), int(p)), n, dtype=np.int64)  # n: the padding row
             for r, g in enumerate(gs):
-                ids = stats.groups[g][1]
+                ids = groups[g][1]
                 table[r, : len(ids)] = ids
             valid = table < n
             order.append(table[valid])
+            rows = slice(int(gs[0]), int(gs[-1]) + 1)
             self.buckets.append(
-                (
-                    torch.as_tensor(gs, device=dev),
-                    torch.as_tensor(table, device=dev),
-                    torch.as_tensor(valid, device=dev),
-                )
+                (rows, torch.as_tensor(table, device=dev), torch.as_tensor(valid, device=dev))
             )
         perm = np.concatenate(order)
         inv = np.empty(n, dtype=np.int64)
@@ -263,14 +262,16 @@ class TorchSegments:
             bad = torch.nonzero(info)[:, 0].tolist()
             raise ModelDomainError(f"sigma of primitives {bad} is not positive definite")
         inv = 1.0 / noise
-        c4 = chol.reshape(k, d, b, p)
-        ac = torch.einsum("gbc,kdcp->gkdbp", self.gram, c4) * inv[None, None, :, None, None]
-        m = chol.mT[None] @ ac.reshape(-1, k, p, p)
-        m = m + torch.eye(p, dtype=m.dtype, device=m.device)
-        lm, info = torch.linalg.cholesky_ex(m)  # M >= I: positive definite
+        # |S| = |R (x) I| |Sigma| |H| and r^T S^-1 r = r^T R^-1 r - u^T H^-1 u, with
+        # H = Sigma^-1 + Psi^T R^-1 Psi (per length and primitive) and u = Psi^T R^-1 r
+        prec = torch.cholesky_inverse(chol)  # (K, P, P)
+        logdet_sigma = 2.0 * torch.log(torch.diagonal(chol, dim1=-2, dim2=-1)).sum(-1)
+        eye = torch.diag_embed(inv)  # (D, D)
+        a = torch.einsum("gbc,de->gdbec", self.gram, eye).reshape(-1, 1, p, p)  # (G, 1, P, P)
+        lm, info = torch.linalg.cholesky_ex(prec[None] + a)  # (G, K, P, P)
         if bool((info != 0).any()):
-            raise ModelDomainError("I + C^T A C is not positive definite (non-finite parameters?)")
-        logdet_m = 2.0 * torch.log(torch.diagonal(lm, dim1=-2, dim2=-1)).sum(-1)  # (G, K)
+            raise ModelDomainError("Sigma^-1 + Psi^T R^-1 Psi is not positive definite")
+        logdet_m = logdet_sigma + 2.0 * torch.log(torch.diagonal(lm, dim1=-2, dim2=-1)).sum(-1)
         mu3 = mu.reshape(k, d, b)
         gmu = torch.einsum("gbc,kdc->gkdb", self.gram, mu3)  # Phi^T Phi mu, (G, K, D, B)
         mu_inv = mu3 * inv[None, :, None]
@@ -281,12 +282,12 @@ class TorchSegments:
             - 2.0 * torch.einsum("kdb,ndb->nk", mu_inv, self.proj)
             + mgm[self.gid]
         )
-        t = torch.einsum("nkq,kqp->nkp", u.reshape(-1, k, p), chol)  # C^T u
-        t = torch.cat([t, torch.zeros((1, k, p), dtype=t.dtype, device=t.device)])
+        u = u.reshape(-1, k, p)
+        t = torch.cat([u, torch.zeros((1, k, p), dtype=u.dtype, device=u.device)])
         parts = []
-        for gs, table, valid in self.buckets:
+        for rows, table, valid in self.buckets:
             tb = t[table].permute(0, 2, 3, 1)  # (n_g, K, P, s)
-            v = torch.linalg.solve_triangular(lm[gs], tb, upper=False)
+            v = torch.linalg.solve_triangular(lm[rows], tb, upper=False)
             parts.append((v * v).sum(dim=2).permute(0, 2, 1)[valid])  # (n_valid, K)
         vv = torch.cat(parts)[self.inv_perm]
         quad = rr - vv
