@@ -209,6 +209,15 @@ class _Coordinates:
         return out
 
 
+def _check_conditioning(sigma, limit: float = 1e-6) -> None:
+    """Refuse covariances whose Cholesky diagonal spans more than ``1 / limit`` (condition
+    number above about ``1e12``): float64 could not tell them from singular ones."""
+    chol, info = torch.linalg.cholesky_ex(sigma)
+    diag = torch.diagonal(chol, dim1=-2, dim2=-1)
+    if bool((info != 0).any()) or bool((diag.min(-1).values < limit * diag.max(-1).values).any()):
+        raise ModelDomainError("a weight covariance is numerically singular")
+
+
 def _soft(x, cap: float = 10.0):
     """``x`` near 0, at most ``cap`` in size: a round moves ``Sigma`` by at most ``e^cap``."""
     return cap * torch.tanh(x / cap)
@@ -272,7 +281,8 @@ def fit_map(
             marg = _marginals(model, segments, lattice, cur, params)[1:5]
             coords = _Coordinates(model, cur, supports, marg, n_obs)
             leaves = coords.leaves + list(user.values())
-            best = [-history[-1] * scale, [p.detach().clone() for p in leaves]]
+            # the best point seen: loss per sample, the leaves, the values evaluated there
+            best = [-history[-1] * scale, [p.detach().clone() for p in leaves], cur]
 
             steps = min(int(chunk), int(n_iter) - done)
             opt = torch.optim.LBFGS(
@@ -289,7 +299,9 @@ def fit_map(
             def closure(opt=opt, coords=coords, leaves=leaves, best=best):
                 opt.zero_grad()
                 try:
-                    loss = -log_joint(model, segments, lattice, coords.values()) * scale
+                    values = coords.values()
+                    _check_conditioning(values["sigma"])
+                    loss = -log_joint(model, segments, lattice, values) * scale
                 except ModelDomainError:  # a line-search trial outside the model's domain
                     for p in leaves:
                         p.grad = torch.zeros_like(p)
@@ -298,6 +310,7 @@ def fit_map(
                 if float(loss.detach()) < best[0]:
                     best[0] = float(loss.detach())
                     best[1] = [p.detach().clone() for p in leaves]
+                    best[2] = {k: v.detach() for k, v in values.items()}
                 return loss
 
             opt.step(closure)
@@ -305,7 +318,7 @@ def fit_map(
             with torch.no_grad():  # the best point seen (a line search may end elsewhere)
                 for p, v in zip(leaves, best[1], strict=True):
                     p.copy_(v)
-                cur = {k: v.detach() for k, v in coords.values().items()}
+            cur = best[2]
             history.append(-best[0] / scale)
             if history[-1] - history[-2] < float(tol) * n_obs:
                 converged = True

@@ -31,8 +31,9 @@ segment lengths: the Mahalanobis term and the log-determinant of
 .. math::  vec(Y) \\sim N(\\Psi_L \\mu_k, \\Psi_L \\Sigma_k \\Psi_L^T + R \\otimes I_L)
 
 for every segment and primitive (matrix determinant lemma and Woodbury, with
-``M = I + C_k^T Psi_L^T R^-1 Psi_L C_k`` factored once per length and
-primitive). A Gaussian emission is ``-(n log 2 pi + logdet + quad) / 2``; a
+``H = Sigma_k^-1 + Psi_L^T R^-1 Psi_L``, the weights' posterior precision,
+factored once per length and primitive). A Gaussian emission is
+``-(n log 2 pi + logdet + quad) / 2``; a
 Student-t (:mod:`.pyro_model`) uses the same two terms.
 """
 
@@ -175,7 +176,7 @@ class TorchSegments:
     """Sufficient statistics of every lattice segment on a device, grouped by length.
 
     Segments of equal length share ``Phi_L^T Phi_L`` and so the factor of
-    ``M``; the triangular solves run over buckets of lengths whose segment
+    ``H``; the triangular solves run over buckets of lengths whose segment
     counts round up to the same power of two (at most twice the segments,
     padding included).
 
