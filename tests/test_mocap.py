@@ -648,3 +648,40 @@ def test_cli_import(tmp_path, capsys):
     assert main(args + ["--nan", "interpolate"]) == 2
     assert "already holds a meta.json" in capsys.readouterr().err
     assert main(args + ["--nan", "interpolate", "--overwrite"]) == 0
+
+
+def _compare_accepts(folder, res):
+    """benchmarks.compare --real runs on the folder; equal segments: uniform finds them all."""
+    from benchmarks import compare
+
+    args = ["--real", str(folder), "--segmenters", "uniform", "--out", str(res)]
+    assert compare.main(args + ["--no-progress", "--no-report"]) == 0
+    with open(res / "compare.csv", newline="") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["headline"] == "True"]
+    assert len(rows) == 1 and rows[0]["error"] == ""
+    return float(rows[0]["f"])
+
+
+def test_imported_bvh_and_amc_folders_run_in_compare(tmp_path):
+    rng = np.random.default_rng(8)
+    bvh = []
+    for k in range(3):
+        rows = np.column_stack([rng.normal(0, 5, (120, 3)), rng.uniform(-90, 90, (120, 6))])
+        path = write_bvh(tmp_path / f"dance_{k}.bvh", rows.tolist())
+        write_labels(path, 120)
+        bvh.append(path)
+    folder = import_files(bvh, tmp_path / "bvh", joints=["Arm_End"], positions=True)
+    assert _compare_accepts(folder, tmp_path / "res_bvh") == 1.0
+    amc = []
+    for k in range(3):
+        frames = [
+            (list(rng.normal(0, 5, 6)), list(rng.normal(0, 30, 3)), [float(rng.normal(30, 5))])
+            for _ in range(90)
+        ]
+        sub = tmp_path / f"s{k}"
+        sub.mkdir()
+        _, path = write_asf_amc(sub, frames=frames, stem=f"07_0{k + 1}")
+        write_labels(path, 90)
+        amc.append(path)
+    folder = import_files(amc, tmp_path / "amc", joints=["lfemur", "ltibia"])
+    assert _compare_accepts(folder, tmp_path / "res_amc") == 1.0
