@@ -225,13 +225,14 @@ def _cmd_fit(args) -> int:
     return 0
 
 
-def _read_trajectory(path: Path, nan=None, dt=None):
-    """A ``(T, D)`` trajectory from a CSV (header row of DoF names), .npy or one-array .npz."""
+def read_trajectory_file(path: Path):
+    """``(data, column names or None)`` of a CSV (header row of DoF names), .npy or
+    one-array .npz trajectory file, unchecked (see :func:`_read_trajectory`)."""
     import csv
 
     import numpy as np
 
-    from ._validation import as_trajectory
+    header = None
 
     if path.suffix == ".npy":
         try:
@@ -270,6 +271,14 @@ def _read_trajectory(path: Path, nan=None, dt=None):
             f"{path}: unknown input type {path.suffix!r}; give a .csv (header row of DoF "
             "names), .npy or .npz trajectory, a folder of labelled recordings or a data set"
         )
+    return data, (None if header is None else [h.strip() for h in header])
+
+
+def _read_trajectory(path: Path, nan=None, dt=None):
+    """A checked ``(T, D)`` trajectory of a file, with the missing-samples policy ``nan``."""
+    from ._validation import as_trajectory
+
+    data, _ = read_trajectory_file(path)
     if nan:
         from .gaps import apply_nan_policy
 

@@ -43,44 +43,10 @@ def add_parser(sub) -> None:
 
 
 def _read_trajectory(path: Path):
-    """``(x, channel names or None)`` from a CSV (header row), .npy or one-array .npz."""
-    from ._io import read_npz
+    """``(x, channel names or None)`` of a trajectory file (the reader of ``probseg segment``)."""
+    from .cli import read_trajectory_file
 
-    names = None
-    if path.suffix == ".csv":
-        with path.open(encoding="utf-8") as fh:
-            header = fh.readline().strip()
-        names = [h.strip() for h in header.split(",")]
-        if not header or not all(names):
-            raise ValueError(f"{path}: the first row must name the columns (a header row)")
-        try:
-            data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2, dtype=np.float64)
-        except ValueError as exc:
-            raise ValueError(
-                f"{path}: could not read the samples below the header: {exc}"
-            ) from None
-        if data.size and data.shape[1] != len(names):
-            raise ValueError(
-                f"{path}: rows have {data.shape[1]} values but the header names {len(names)}"
-            )
-    elif path.suffix == ".npy":
-        try:
-            data = np.load(path, allow_pickle=False)
-        except (ValueError, OSError, EOFError):
-            raise ValueError(f"{path}: not a plain .npy array (corrupt or foreign)") from None
-    elif path.suffix == ".npz":
-        arrays = read_npz(path, "trajectory file")
-        if len(arrays) != 1 and "data" not in arrays:
-            raise ValueError(
-                f"{path}: an .npz trajectory must hold one array (or one named 'data'); "
-                f"found {sorted(arrays)}"
-            )
-        data = arrays["data"] if "data" in arrays else next(iter(arrays.values()))
-    else:
-        raise ValueError(
-            f"{path}: unknown input type {path.suffix!r}; give a .csv (header row), .npy or "
-            ".npz trajectory, or --folder FOLDER --name NAME"
-        )
+    data, names = read_trajectory_file(path)
     return as_trajectory(data, str(path), min_steps=2), names
 
 
