@@ -120,6 +120,8 @@ class TestSet:
     boundaries: list
     labels: list
     dt: float | list | None
+    names: list | None = None  # one name per trajectory (a recording's), for the report
+    channels: list | None = None  # the column names, for the report
 
     @property
     def has_dt(self) -> bool:

@@ -357,6 +357,8 @@ def _plan_folder(args, path, entries, done) -> _FolderPlan:
         [r.boundaries for r in recset.recordings],
         [r.labels for r in recset.recordings],
         None if recset.dt is None else dts,
+        names=list(recset.names),
+        channels=list(recset.dof_names),
     )
     margins = Margins.for_set(ts, args.margin, args.margin_samples)
     notes = [

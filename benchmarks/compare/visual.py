@@ -183,9 +183,16 @@ def _trajectory_figure(result: Result, ts, i: int, segs, margins, path: Path) ->
     fig = plot_segmentation(
         x, dt=ts.dt_of(i), truth=ts.boundaries[i], labels=labels, rows=rows, proba=proba,
         title=f"{ts.name}: {what}", notes=notes, row_notes=scores,
+        channel_names=_channels_of(ts, x.shape[1]),
     )  # fmt: skip
     save_png(fig, path, dpi=DPI)
     return notes
+
+
+def _channels_of(ts, n_columns: int):
+    """The test set's column names where it has one per column, else None."""
+    channels = getattr(ts, "channels", None)
+    return list(channels) if channels is not None and len(channels) == n_columns else None
 
 
 def _curves_of(result: Result, test: str, ts) -> list[tuple[str, dict]]:
