@@ -49,6 +49,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .names import chosen_names
+
 __all__ = ["ASFBone", "ASFSkeleton", "parse_asf", "parse_amc", "read_amc", "CMU_RATE"]
 
 #: frames per second of the CMU motion-capture database (AMC files do not say)
@@ -369,14 +371,7 @@ def read_amc(
     if joints is None:
         chosen = [b for b in skeleton.bones if b in values]
     else:
-        if isinstance(joints, str):
-            raise ValueError("joints must be a list of bone names, not one string")
-        chosen = list(joints)
-        if not chosen:
-            raise ValueError("joints must name at least one bone (or be None for all)")
-        dup = sorted({b for b in chosen if chosen.count(b) > 1})
-        if dup:
-            raise ValueError(f"joints are named twice: {dup}")
+        chosen = chosen_names(joints, "joints", "bone")
         for b in chosen:
             if b not in skeleton.bones:
                 raise ValueError(

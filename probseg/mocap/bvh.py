@@ -41,6 +41,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .names import chosen_names
+
 __all__ = ["BVHJoint", "BVH", "parse_bvh", "read_bvh", "joint_positions", "CHANNEL_NAMES"]
 
 CHANNEL_NAMES = ("Xposition", "Yposition", "Zposition", "Xrotation", "Yrotation", "Zrotation")
@@ -319,20 +321,6 @@ def joint_positions(bvh: BVH, names=None) -> tuple[np.ndarray, list[str]]:
     return np.stack([pos[i] for i in want], axis=1), list(names)
 
 
-def _check_names(joints, what: str) -> list[str] | None:
-    if joints is None:
-        return None
-    if isinstance(joints, str):
-        raise ValueError(f"{what} must be a list of names, not one string")
-    joints = list(joints)
-    if not joints:
-        raise ValueError(f"{what} must name at least one joint (or be None for all)")
-    dup = sorted({j for j in joints if joints.count(j) > 1})
-    if dup:
-        raise ValueError(f"{what} are named twice: {dup}")
-    return joints
-
-
 def read_bvh(
     path, joints=None, positions: bool = False, angle_units: str | None = None
 ) -> tuple[np.ndarray, list[str], float]:
@@ -368,7 +356,7 @@ def read_bvh(
     """
     if angle_units not in (None, "deg", "rad"):
         raise ValueError(f"angle_units must be None, 'deg' or 'rad'; got {angle_units!r}")
-    joints = _check_names(joints, "joints")
+    joints = chosen_names(joints, "joints", "joint")
     bvh = parse_bvh(path)
     if positions:
         xyz, names = joint_positions(bvh, joints)

@@ -18,6 +18,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .names import chosen_names
+
 __all__ = ["read_c3d", "c3d_info", "AXES"]
 
 #: the column suffixes of one marker
@@ -126,14 +128,7 @@ def _select(path: Path, labels: list[str], markers) -> list[int]:
                 "choose the markers to read by name (markers=[...])"
             )
         return list(range(len(labels)))
-    if isinstance(markers, str):
-        raise ValueError("markers must be a list of marker names, not one string")
-    markers = list(markers)
-    if not markers:
-        raise ValueError("markers must name at least one marker (or be None for all)")
-    dup = sorted({m for m in markers if markers.count(m) > 1})
-    if dup:
-        raise ValueError(f"markers are named twice: {dup}")
+    markers = chosen_names(markers, "markers", "marker")
     out = []
     for m in markers:
         hits = [i for i, s in enumerate(labels) if s == m]

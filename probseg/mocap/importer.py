@@ -26,6 +26,7 @@ from probseg.mocap.amc import parse_asf, read_amc
 from probseg.mocap.bvh import read_bvh
 from probseg.mocap.c3d import c3d_info, read_c3d
 from probseg.mocap.labels import LABEL_SUFFIXES, find_labels, read_labels
+from probseg.mocap.names import chosen_names
 from probseg.recordings import Recording, RecordingSet, save_recordings
 
 __all__ = ["import_files", "FORMATS"]
@@ -50,14 +51,6 @@ def _per_file(value, n: int, what: str, broadcast: bool) -> list:
     if len(value) != n:
         raise ValueError(f"{what} must give one entry per recording ({n}); got {len(value)}")
     return value
-
-
-def _names(value, what: str) -> list[str] | None:
-    if value is None:
-        return None
-    if isinstance(value, str):
-        raise ValueError(f"{what} must be a list of names, not one string")
-    return list(value)
 
 
 def _skeleton_for(path: Path, asf, skeletons: list[Path]) -> Path:
@@ -213,8 +206,8 @@ def import_files(
     label_paths = _per_file(labels, len(files), "labels", broadcast=False)
     groups = _per_file(group, len(files), "group", broadcast=True)
     opts = {
-        "markers": _names(markers, "markers"),
-        "joints": _names(joints, "joints"),
+        "markers": chosen_names(markers, "markers"),
+        "joints": chosen_names(joints, "joints"),
         "positions": bool(positions),
         "rate": rate,
         "angle_units": angle_units,
