@@ -150,7 +150,11 @@ def peaks_to_boundaries(
 
 
 def select_spaced(
-    cand: np.ndarray, order: np.ndarray, min_distance: int, max_count: int | None = None
+    cand: np.ndarray,
+    order: np.ndarray,
+    min_distance: int,
+    max_count: int | None = None,
+    accepted=None,
 ) -> np.ndarray:
     """Accept candidates in priority order, each at least ``min_distance`` from all accepted.
 
@@ -162,14 +166,19 @@ def select_spaced(
         Positions into ``cand``, highest priority first.
     min_distance : int
     max_count : int, optional
-        Stop after this many accepted candidates.
+        Stop after this many accepted candidates (``accepted`` included).
+    accepted : sequence of int, optional
+        Indices accepted beforehand: kept whatever their spacing, and every
+        candidate must keep ``min_distance`` from them.
 
     Returns
     -------
     ndarray of int64
         The accepted indices, sorted.
     """
-    taken: list[int] = []
+    taken: list[int] = [] if accepted is None else sorted({int(c) for c in accepted})
+    if max_count is not None and len(taken) >= max_count:
+        return np.array(taken, dtype=np.int64)
     for i in order:
         c = int(cand[i])
         k = bisect.bisect_left(taken, c)

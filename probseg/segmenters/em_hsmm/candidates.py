@@ -66,7 +66,6 @@ movement sources: it is one segment (the grid still cuts it).
 
 from __future__ import annotations
 
-import bisect
 import hashlib
 import os
 import tempfile
@@ -77,7 +76,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 from scipy.signal import find_peaks
 
-from probseg.signal import normalised_speed, peaks_to_boundaries, velocity
+from probseg.signal import normalised_speed, peaks_to_boundaries, select_spaced, velocity
 
 __all__ = [
     "SOURCES",
@@ -234,20 +233,11 @@ def select_cuts(
     taken = [] if forced is None else sorted({int(c) for c in forced if 0 < c < t})
     cap = max(int(max_candidates), len(taken))
     depth = max((len(r) for r in lists), default=0)
-    for rank in range(depth):
-        for r in lists:
-            if len(taken) >= cap:
-                return np.array(taken, dtype=np.int64)
-            if rank >= len(r):
-                continue
-            c = int(r[rank])
-            k = bisect.bisect_left(taken, c)
-            if k > 0 and c - taken[k - 1] < spacing:
-                continue
-            if k < len(taken) and taken[k] - c < spacing:
-                continue
-            taken.insert(k, c)
-    return np.array(taken, dtype=np.int64)
+    # interleaved by rank: every list's first, then every list's second, ...
+    flat = np.array(
+        [int(r[rank]) for rank in range(depth) for r in lists if rank < len(r)], dtype=np.int64
+    )
+    return select_spaced(flat, np.arange(len(flat)), spacing, cap, accepted=taken)
 
 
 def candidate_cuts(
