@@ -153,6 +153,38 @@ def test_segment_scores_are_the_promp_marginal():
             assert sc[sid, j] == pytest.approx(p.log_likelihood(y), rel=1e-10)
 
 
+def test_weight_posteriors_are_bayesian_linear_regression():
+    """accumulate sums the exact posterior N(m, P) of each segment's weights (dense reference)."""
+    from probseg.promp import rbf_basis
+    from probseg.segmenters.em_hsmm.scoring import accumulate
+
+    rng = np.random.default_rng(3)
+    d, b, k = 2, 5, 3
+    X = [rng.standard_normal((40, d)).cumsum(0) * 0.1]
+    lat = build_lattice([np.array([13, 27])], [40], 1, 100, 2)
+    params = random_model(k, d, b, rng)
+    stats = SegmentStats(X, lat, b, None)
+    gamma = rng.uniform(0.0, 1.0, (lat.n_segments, k))
+    acc = accumulate(stats, gamma, params.mu, params.chol(), params.noise, threshold=0.0)
+    sum_w = np.zeros((k, d * b))
+    sum_ww = np.zeros((k, d * b, d * b))
+    for sid in range(lat.n_segments):
+        y = X[0][lat.seg_start[sid] : lat.seg_end[sid]]
+        n = len(y)
+        psi = np.kron(np.eye(d), rbf_basis(np.linspace(0.0, 1.0, n), b))
+        r_inv = np.kron(np.diag(1.0 / params.noise), np.eye(n))
+        for j in range(k):
+            prec = np.linalg.inv(params.sigma[j]) + psi.T @ r_inv @ psi
+            cov = np.linalg.inv(prec)
+            rhs = np.linalg.solve(params.sigma[j], params.mu[j]) + psi.T @ r_inv @ y.T.reshape(-1)
+            m = cov @ rhs
+            sum_w[j] += gamma[sid, j] * m
+            sum_ww[j] += gamma[sid, j] * (np.outer(m, m) + cov)
+    np.testing.assert_allclose(acc.count, gamma.sum(axis=0), rtol=1e-12)
+    np.testing.assert_allclose(acc.sum_w, sum_w, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(acc.sum_ww, sum_ww, rtol=1e-8, atol=1e-10)
+
+
 # ------------------------------------------------------------------- Pyro
 def test_pyro_scoring_program_matches_the_numpy_e_step():
     rng = np.random.default_rng(2)

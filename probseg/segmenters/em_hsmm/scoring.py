@@ -9,15 +9,23 @@ segment's phase ``linspace(0, 1, L)`` (DoF-major, as there). The marginal
 .. math::  vec(Y) \\sim N(\\Psi_L \\mu_k, \\Psi_L \\Sigma_k \\Psi_L^T + R \\otimes I_L)
 
 is evaluated as in :meth:`probseg.promp.ProMP.log_likelihood` (matrix
-determinant lemma and Woodbury identity, ``Sigma_k = C_k C_k^T``,
-``M = I + C_k^T Psi_L^T R^-1 Psi_L C_k``), but from per-segment sufficient
-statistics ``Phi_L^T Y`` and ``sum_t y_t^2``: the basis depends only on the
-length ``L``, so ``M`` and its factor are computed once per length and
-primitive and shared by all segments of that length.
+determinant lemma and Woodbury identity), but from per-segment sufficient
+statistics ``Phi_L^T Y`` and ``sum_t y_t^2``, through the posterior precision
+of the weights
+
+.. math::  H = \\Sigma_k^{-1} + \\Psi_L^T (R^{-1} \\otimes I_L) \\Psi_L,
+
+whose data term is block-diagonal (``Phi_L^T Phi_L / r_d`` per DoF):
+``log|Cov| = L log|R| + log|Sigma_k| + log|H|`` and the quadratic form is
+``r^T R^-1 r - u^T H^-1 u`` with ``r = vec(Y) - Psi_L mu_k`` and
+``u = Psi_L^T R^-1 r``. The basis depends only on the length ``L``, so ``H``
+and its factor are computed once per length and primitive (batched over
+lengths) and shared by all segments of that length. Forming ``H`` costs an
+addition; the factorisation is the only cubic step.
 
 The same quantities give the posterior of the weights of a segment,
-``w | Y, k ~ N(m, P)`` with ``P = C_k M^-1 C_k^T`` and
-``m = mu_k + P Psi_L^T R^-1 (vec(Y) - Psi_L mu_k)``, which the M-step needs.
+``w | Y, k ~ N(m, P)`` with ``P = H^-1`` and ``m = mu_k + H^-1 u``, which the
+M-step needs.
 """
 
 from __future__ import annotations
@@ -88,25 +96,72 @@ class SegmentStats:
         ]
 
 
-def _factors(gram, chol, inv_noise):
-    """``M = I + C^T A C`` for every primitive, its inverse factor and log-determinant."""
+def _sigma_inverse(chol):
+    """``Sigma^-1`` of every primitive and ``log|Sigma|``, from the Cholesky factors."""
     k, p, _ = chol.shape
-    d = len(inv_noise)
-    b = gram.shape[0]
-    c4 = chol.reshape(k, d, b, p)
-    ac = (gram @ c4) * inv_noise[None, :, None, None]  # A C, blockwise
-    m = chol.transpose(0, 2, 1) @ ac.reshape(k, p, p)
-    m[:, np.arange(p), np.arange(p)] += 1.0
-    # M >= I is well conditioned; LAPACK per matrix is faster than numpy's batched inv
-    cm_inv = np.empty_like(m)
-    logdet = np.empty(k)
+    inv = np.empty_like(chol)
     for i in range(k):
-        c, info = lapack.dpotrf(m[i], lower=1, clean=1)
+        inv[i], info = lapack.dtrtri(chol[i], lower=1)
         if info != 0:
-            raise np.linalg.LinAlgError(f"I + C^T A C is not positive definite (info={info})")
-        logdet[i] = 2.0 * np.log(np.diagonal(c)).sum()
-        cm_inv[i], info = lapack.dtrtri(c, lower=1)
-    return cm_inv, logdet  # M^-1 = cm_inv^T cm_inv
+            raise np.linalg.LinAlgError(f"the weight covariance of primitive {i} is singular")
+    logdet = 2.0 * np.log(np.diagonal(chol, axis1=1, axis2=2)).sum(axis=1)
+    return inv.transpose(0, 2, 1) @ inv, logdet
+
+
+def _factors(grams, sig_inv, sig_logdet, inv_noise):
+    """Posterior precision factors of every (length, primitive) pair at once.
+
+    ``H = Sigma^-1 + Psi^T R^-1 Psi`` (``Psi^T R^-1 Psi`` is block-diagonal:
+    ``G_L / r_d`` per DoF) is the precision of the weights given a segment.
+    With ``H = L L^T``: ``H^-1 = Linv^T Linv``, and the determinant lemma gives
+    ``log|M| = log|I + C^T Psi^T R^-1 Psi C| = log|Sigma| + log|H|``.
+
+    Parameters
+    ----------
+    grams : ndarray, shape (n_lengths, B, B)
+    sig_inv : ndarray, shape (K, P, P)
+    sig_logdet : ndarray, shape (K,)
+    inv_noise : ndarray, shape (D,)
+
+    Returns
+    -------
+    linv : ndarray, shape (n_lengths, K, P, P)
+        Inverse of the lower Cholesky factor of each ``H``.
+    logdet : ndarray, shape (n_lengths, K)
+        ``log|M|``.
+    """
+    import torch
+
+    nl, b, _ = grams.shape
+    k, p, _ = sig_inv.shape
+    d = len(inv_noise)
+    h = np.repeat(sig_inv[None], nl, axis=0)  # (nl, K, P, P)
+    for j in range(d):
+        sl = slice(j * b, (j + 1) * b)
+        h[:, :, sl, sl] += (grams * inv_noise[j])[:, None]
+    ht = torch.from_numpy(h)
+    lower, info = torch.linalg.cholesky_ex(ht)
+    if bool((info != 0).any()):
+        raise np.linalg.LinAlgError(
+            "the posterior precision of the weights is not positive definite"
+        )
+    eye = torch.eye(p, dtype=ht.dtype).expand(nl, k, p, p)
+    linv = torch.linalg.solve_triangular(lower, eye, upper=False).numpy()
+    logdet_h = 2.0 * torch.log(torch.diagonal(lower, dim1=-2, dim2=-1)).sum(-1).numpy()
+    return linv, logdet_h + sig_logdet[None]
+
+
+#: (length, primitive) factors computed per batch (bytes of the precision matrices)
+_BATCH_BYTES = 32 * 2**20
+
+
+def _length_batches(stats, k: int):
+    """The length groups of ``stats`` in batches whose factors fit in ``_BATCH_BYTES``."""
+    p = stats.n_dofs * stats.n_basis
+    per = max(1, _BATCH_BYTES // max(1, k * p * p * 8))
+    groups = stats.groups
+    for i in range(0, len(groups), per):
+        yield groups[i : i + per]
 
 
 def _residual_terms(stats: SegmentStats, idx, gram, mu3, inv_noise):
@@ -152,18 +207,19 @@ def segment_scores(stats: SegmentStats, mu, chol, noise, cache: dict | None = No
     mu3 = mu.reshape(k, d, b)
     inv_noise = 1.0 / noise
     log_noise = float(np.sum(np.log(noise)))
+    sig_inv, sig_logdet = _sigma_inverse(chol)
     out = np.empty((len(stats.length), k))
-    for length, idx in stats.groups:
-        _, gram = basis(length, b, stats.width)
-        cm_inv, logdet = _factors(gram, chol, inv_noise)
-        if keep:
-            cache[length] = cm_inv
-        u, rr = _residual_terms(stats, idx, gram, mu3, inv_noise)
-        # rows: t = (C^T u)^T, v = (cm_inv C^T u)^T, per primitive
-        t = u.transpose(1, 0, 2) @ chol  # (K, n, p)
-        v = t @ cm_inv.transpose(0, 2, 1)
-        quad = rr - np.einsum("kni,kni->nk", v, v)
-        out[idx] = -0.5 * (length * d * _LOG_2PI + length * log_noise + logdet[None] + quad)
+    for batch in _length_batches(stats, k):
+        grams = np.stack([basis(length, b, stats.width)[1] for length, _ in batch])
+        linv, logdet = _factors(grams, sig_inv, sig_logdet, inv_noise)
+        for i, (length, idx) in enumerate(batch):
+            if keep:
+                cache[length] = linv[i]
+            u, rr = _residual_terms(stats, idx, grams[i], mu3, inv_noise)
+            # u^T H^-1 u = |Linv u|^2, per primitive
+            v = u.transpose(1, 0, 2) @ linv[i].transpose(0, 2, 1)  # (K, n, p)
+            quad = rr - np.einsum("kni,kni->nk", v, v)
+            out[idx] = -0.5 * (length * d * _LOG_2PI + length * log_noise + logdet[i][None] + quad)
     return out
 
 
@@ -198,6 +254,7 @@ def accumulate(stats: SegmentStats, gamma, mu, chol, noise, threshold: float = 1
     mu3 = mu.reshape(k, d, b)
     inv_noise = 1.0 / noise
     acc = Accumulator(k, d, b)
+    sig = None  # Sigma^-1 and log|Sigma|, computed when a length is not cached
     for length, idx in stats.groups:
         g = gamma[idx]
         active = g > threshold
@@ -208,16 +265,16 @@ def accumulate(stats: SegmentStats, gamma, mu, chol, noise, threshold: float = 1
         _, gram = basis(length, b, stats.width)
         ks = np.flatnonzero(active.any(axis=0))
         if cache is not None and length in cache:
-            cm_inv = cache[length][ks]
+            linv = cache[length][ks]
         else:
-            cm_inv, _ = _factors(gram, chol[ks], inv_noise)
+            if sig is None:
+                sig = _sigma_inverse(chol)
+            linv = _factors(gram[None], sig[0][ks], sig[1][ks], inv_noise)[0][0]
         u, rr = _residual_terms(stats, idx, gram, mu3[ks], inv_noise)
-        ck = chol[ks]
-        v = (u.transpose(1, 0, 2) @ ck) @ cm_inv.transpose(0, 2, 1)  # (k', n, p)
-        # P = F F^T with F = C cm_inv^T;  m = mu + F v
-        f = ck @ cm_inv.transpose(0, 2, 1)
-        m = (mu[ks][:, None, :] + v @ f.transpose(0, 2, 1)).transpose(1, 0, 2)  # (n, k', p)
-        big_p = f @ f.transpose(0, 2, 1)
+        # posterior P = H^-1 = Linv^T Linv;  m = mu + H^-1 u = mu + Linv^T (Linv u)
+        v = u.transpose(1, 0, 2) @ linv.transpose(0, 2, 1)  # (k', n, p)
+        m = (mu[ks][:, None, :] + v @ linv).transpose(1, 0, 2)  # (n, k', p)
+        big_p = linv.transpose(0, 2, 1) @ linv
         gk = g[:, ks] * active[:, ks]
         wsum = gk.sum(axis=0)
         acc.count[ks] += wsum
