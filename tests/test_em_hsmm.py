@@ -486,19 +486,23 @@ def test_boundary_posterior_is_one_minus_the_mass_of_segmentations_without_the_c
     computed by a second forward pass with those segments removed."""
     X = pause_data[1].trajectories("cartesian")[:2]
     probs = learned.predict_proba(X)
-    lat, Xc = learned.lattice(X)
+    lat, Xw = learned.lattice(X)  # on the working grid
+    grid = learned._grid(X)
+    assert [len(x) for x in Xw] == [len(x) for x in grid.X]
     params = learned._params()
-    scores = em.segment_log_scores(SegmentStats(Xc, lat, int(learned.n_basis_), None), params)
+    scores = em.segment_log_scores(SegmentStats(Xw, lat, int(learned.n_basis_), None), params)
     log_z, _, _, _ = lat.forward_backward(scores, params.log_pi, params.log_a)
     for n, p in enumerate(probs):
         assert p.shape == (len(X[n]),) and np.all((p >= 0) & (p <= 1))
         nodes = lat.nodes[n][1:-1]
-        assert np.all(p[np.setdiff1d(np.arange(len(p)), nodes)] == 0)  # mass on the nodes only
-        for c in nodes[:: max(1, len(nodes) // 6)]:
+        at = grid.boundaries(n, nodes)  # full-rate samples of the working nodes
+        assert np.all(np.diff(at) > 0)
+        assert np.all(p[np.setdiff1d(np.arange(len(p)), at)] == 0)  # mass on the nodes only
+        for c, full in list(zip(nodes, at, strict=True))[:: max(1, len(nodes) // 6)]:
             cut = scores.copy()
             cut[(lat.seg_traj == n) & (lat.seg_start == c)] = -np.inf
             log_z_without, _, _, _ = lat.forward_backward(cut, params.log_pi, params.log_a)
             ref = -np.expm1(log_z_without[n] - log_z[n])
-            assert p[c] == pytest.approx(ref, abs=1e-9)
+            assert p[full] == pytest.approx(ref, abs=1e-9)
         # the decoded boundaries are among the likely ones
         assert np.all(p[learned.predict([X[n]])[0]] > 0.5)

@@ -48,6 +48,7 @@ SETTINGS = dict(
     smooth_samples=2,
     max_span=4,
     tol=1e-7,
+    downsample=1,  # durations and laws in the data's samples
 )
 
 
@@ -207,7 +208,14 @@ def test_segmenter_pyro_route_segments_like_the_closed_form(small_data):
         fitted = EMHSMMSegmenter(engine="pyro", device="cpu", **SETTINGS).fit(X)
     for a, b in zip(fitted.predict(X), closed.predict(X), strict=True):
         np.testing.assert_array_equal(a, b)
-    assert fitted.predict_labels(X) == closed.predict_labels(X)
+    # the same labelling up to the names: primitives are named by their training counts,
+    # which tie here, so the two routes may number them differently
+    pairs = {
+        (a, b)
+        for fa, fb in zip(fitted.predict_labels(X), closed.predict_labels(X), strict=True)
+        for a, b in zip(fa, fb, strict=True)
+    }
+    assert len(pairs) == len({a for a, _ in pairs}) == len({b for _, b in pairs})
     assert fitted.log_likelihood(X) == pytest.approx(closed.log_likelihood(X), abs=0.05)
     assert set(fitted.pyro_sites_["samples"]) == {"dur_mean", "dur_std"}
 

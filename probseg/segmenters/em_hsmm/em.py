@@ -482,4 +482,3 @@ def init_from_labels(X, boundaries, labels, k: int, priors: Priors) -> HSMMParam
                 f"(boundaries[{n}] has {len(q) - 1})"
             )
     return init_params(stats, paths, [[int(v) for v in lab] for lab in labels], k, priors)
-

@@ -439,7 +439,7 @@ def fit_segmenter_model(seg, X, lattice, stats, priors, p0: em.HSMMParams, n_obs
 
 
 def run_one(seg, X, ctx, b: int, lattice, stats, priors) -> dict:
-    """The restarts of :func:`.segmenter._run_one` at one basis size, each a Pyro MAP fit.
+    """The restarts of :func:`.fitting.run_one` at one basis size, each a Pyro MAP fit.
 
     Same k-means starts (seeds ``[seed, restart, n_basis]``) as the closed form.
     """

@@ -10,7 +10,7 @@ import numpy as np
 from probseg.promp import ProMP
 from probseg.segmenters.base import Segmenter
 
-from . import em, search, supervision
+from . import em, fitting, supervision, working
 from .candidates import CandidateSources, parse_sources, read_proposal, sources_of
 from .lattice import Lattice, build_lattice
 from .scoring import SegmentStats
@@ -19,7 +19,6 @@ __all__ = ["EMHSMMSegmenter"]
 
 #: the largest duration (samples) meaning "unlimited"
 _NO_LIMIT = 10**9
-_CLOSED_FORM = ("closed_form", "lognormal", "gaussian")  # engine, duration, emission
 
 
 class EMHSMMSegmenter(Segmenter):
@@ -131,6 +130,15 @@ class EMHSMMSegmenter(Segmenter):
     n_jobs : int
         Worker processes, one basis size each; the result is the same for
         any number.
+    downsample : "auto" or int
+        The working rate (:mod:`.working`): the model sees every
+        ``downsample``-th sample; ``"auto"`` takes the scale of the movement,
+        keeping at least 5 samples in the shortest allowed segment.
+        Boundaries are reported at the full-rate candidate positions.
+    search_trajectories : int, optional
+        The model search runs on a random subsample of at most this many
+        training trajectories; the chosen library is then refined by EM on all
+        of them (:mod:`.fitting`). None: search on all.
     seed : int
         Seed of every random choice.
 
@@ -148,7 +156,9 @@ class EMHSMMSegmenter(Segmenter):
     log_pi_ : ndarray, shape (K,)
     log_a_ : ndarray, shape (K, K)
     dur_mean_, dur_std_ : ndarray, shape (K,)
-        Log-normal durations in samples at the training ``dt``.
+        Log-normal durations in working samples (``working_dt_``).
+    downsample_ : int
+        The working grid's step; ``working_dt_ = downsample_ * dt``.
     counts_ : ndarray, shape (K,)
         Expected number of training segments of each primitive.
     history_ : list of float
@@ -165,8 +175,8 @@ class EMHSMMSegmenter(Segmenter):
     Lioutikov, Neumann, Maeda, Peters (2017). Learning movement primitive
     libraries through probabilistic segmentation. IJRR 36(8).
     min_duration_, max_duration_, spacing_ : int
-        Segment durations and candidate spacing in samples at the training
-        ``dt``; without a user limit, ``max_duration_`` is the longest duration
+        Segment durations in working samples, candidate spacing in samples at
+        the training ``dt``; without a user limit, ``max_duration_`` is the longest duration
         the learned primitives support (mean + 4 standard deviations of the
         log-duration), which is then also used for prediction.
     smooth_ : float
@@ -223,6 +233,8 @@ class EMHSMMSegmenter(Segmenter):
         device: str = "auto",
         view: str | None = None,
         n_jobs: int = 1,
+        downsample="auto",
+        search_trajectories: int | None = 60,
         seed: int = 0,
     ):
         self.n_primitives = n_primitives
@@ -261,6 +273,8 @@ class EMHSMMSegmenter(Segmenter):
         self.device = device
         self.view = view
         self.n_jobs = n_jobs
+        self.downsample = downsample
+        self.search_trajectories = search_trajectories
         self.seed = seed
 
     @classmethod
@@ -305,6 +319,9 @@ class EMHSMMSegmenter(Segmenter):
             positive_int(name, 0)
         positive_int("n_restarts")
         positive_int("n_jobs")
+        working.check_downsample(self.downsample)
+        if self.search_trajectories is not None:
+            positive_int("search_trajectories", 2)
         if self.candidate_columns is not None:
             positive_int("candidate_columns")
         self._basis_grid()
@@ -424,8 +441,15 @@ class EMHSMMSegmenter(Segmenter):
         # a DoF that never moves gets a small positive scale (documented fallback)
         var = np.maximum(var, 1e-6 * var.max())
         cuts, labelled = self._training_cuts(X, boundaries, labels, dt, int(min_dur))
+        step = working.working_step(self.downsample, X, dt, int(min_dur))
+        grid = working.to_working(X, cuts, step)
+        if labelled is not None:
+            labelled = supervision.on_working_grid(labelled, grid)
+        self.downsample_ = int(step)
+        self.working_dt_ = None if dt is None else float(dt) * step
+        min_dur, max_dur = working.working_durations(min_dur, max_dur, step, _NO_LIMIT)
         ctx = {
-            "cuts": cuts,
+            "cuts": grid.cuts,
             "labelled": labelled,
             "var": var,
             "scale": np.sqrt(var),
@@ -433,20 +457,20 @@ class EMHSMMSegmenter(Segmenter):
             "max_dur": int(max_dur),
             "smooth": float(self.smooth_),
             "spacing": int(self.spacing_),
-            "n_obs": int(sum(len(x) for x in X)),
+            "n_obs": int(sum(len(x) for x in grid.X)),
             "threads": int(self.n_jobs) > 1,
         }
         params = self.get_params()
-        jobs = [(params, X, ctx, b) for b in self._basis_grid()]
+        jobs = [(type(self), params, grid.X, ctx, b) for b in self._basis_grid()]
         if int(self.n_jobs) == 1 or len(jobs) == 1:
-            results = [_run_one(job) for job in jobs]
+            results = [fitting.run_one(job) for job in jobs]
         else:
             import multiprocessing as mp
             from concurrent.futures import ProcessPoolExecutor
 
             workers = min(int(self.n_jobs), len(jobs))
             with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as ex:
-                results = list(ex.map(_run_one, jobs))
+                results = list(ex.map(fitting.run_one, jobs))
         log: list[dict] = []
         best = None
         for out in results:  # in job order: the result does not depend on n_jobs
@@ -460,7 +484,9 @@ class EMHSMMSegmenter(Segmenter):
                 "EM produced a non-finite library; check the data scale and settings"
             )
         order = np.argsort(-best["count"], kind="stable")
-        params = params.subset(order) if self.transitions else _no_transitions(params.subset(order))
+        params = params.subset(order)
+        if not self.transitions:
+            params = fitting.no_transitions(params)
         self.n_primitives_ = int(params.n_primitives)
         self.mu_ = params.mu
         self.sigma_ = params.sigma
@@ -513,24 +539,30 @@ class EMHSMMSegmenter(Segmenter):
             np.asarray(self.dur_std_),
         )
 
+    def _grid(self, X) -> working.WorkingGrid:
+        """Full-rate trajectories and their candidate cuts on the fitted working grid."""
+        cuts = self._sources().cuts(X, getattr(self, "dt_", None))
+        return working.to_working(X, cuts, int(getattr(self, "downsample_", 1)))
+
     def _scored(self, X):
-        """Lattice, parameters and segment log-scores under the fitted model."""
-        lattice = self._lattice(X, int(self.min_duration_), int(self.max_duration_))
-        stats = SegmentStats(X, lattice, int(self.n_basis_), None)
+        """Working grid, lattice, parameters and segment log-scores under the fitted model."""
+        grid = self._grid(X)
+        lattice = self._lattice(grid.X, int(self.min_duration_), int(self.max_duration_), grid.cuts)
+        stats = SegmentStats(grid.X, lattice, int(self.n_basis_), None)
         if getattr(self, "pyro_sites_", None) is None:
-            return lattice, self._params(), em.segment_log_scores(stats, self._params())
+            return grid, lattice, self._params(), em.segment_log_scores(stats, self._params())
         from . import pyro_fit
 
-        return lattice, self._params(), pyro_fit.fitted_scores(self, stats)
+        return grid, lattice, self._params(), pyro_fit.fitted_scores(self, stats)
 
     def _decode(self, X):
-        lattice, params, scores = self._scored(X)
+        grid, lattice, params, scores = self._scored(X)
         paths, _ = lattice.viterbi(scores, params.log_pi, params.log_a)
-        return lattice, paths
+        return grid, lattice, paths
 
     def _predict(self, X, dt):
-        lattice, paths = self._decode(X)
-        return [lattice.boundaries(p) for p in paths]
+        grid, lattice, paths = self._decode(X)
+        return [grid.boundaries(n, lattice.boundaries(p)) for n, p in enumerate(paths)]
 
     def _predict_proba(self, X, dt):
         """The exact posterior probability of a boundary at every sample.
@@ -540,18 +572,18 @@ class EMHSMMSegmenter(Segmenter):
         forward-backward marginals of the segments that start at each node);
         zero off the candidate nodes.
         """
-        lattice, params, scores = self._scored(X)
+        grid, lattice, params, scores = self._scored(X)
         _, gamma, _, _ = lattice.forward_backward(scores, params.log_pi, params.log_a)
         out = [np.zeros(len(x)) for x in X]
         seg_p = gamma.sum(axis=1)
         inner = lattice.seg_start > 0
         for n, o in enumerate(out):
             mine = inner & (lattice.seg_traj == n)
-            np.add.at(o, lattice.seg_start[mine], seg_p[mine])
+            np.add.at(o, grid.boundaries(n, lattice.seg_start[mine]), seg_p[mine])
         return [np.clip(o, 0.0, 1.0) for o in out]
 
     def _predict_labels(self, X, dt):
-        _, paths = self._decode(X)
+        _, _, paths = self._decode(X)
         names = self.primitive_names
         return [[names[k] for _, k in p] for p in paths]
 
@@ -584,18 +616,20 @@ class EMHSMMSegmenter(Segmenter):
         float
             Summed over the trajectories.
         """
-        lattice, params, scores = self._scored(self._prepare(X, dt)[0])
+        _, lattice, params, scores = self._scored(self._prepare(X, dt)[0])
         log_z, _, _, _ = lattice.forward_backward(scores, params.log_pi, params.log_a)
         return float(log_z.sum())
 
     def lattice(self, X, dt=None) -> tuple[Lattice, list[np.ndarray]]:
-        """The candidate lattice of trajectories (fitted settings) and the validated arrays.
+        """The candidate lattice of trajectories (fitted settings) and their working signals.
 
-        With :meth:`pyro_model`, ``PyroHSMM.log_marginal(arrays, lattice)``
-        scores new data through Pyro (equal to :meth:`log_likelihood`).
+        Both are on the working grid (:mod:`.working`: every ``downsample_``-th
+        sample). With :meth:`pyro_model`, ``PyroHSMM.log_marginal(arrays,
+        lattice)`` scores new data through Pyro (equal to :meth:`log_likelihood`).
         """
-        Xc, _, _ = self._prepare(X, dt)
-        return self._lattice(Xc, int(self.min_duration_), int(self.max_duration_)), Xc
+        grid = self._grid(self._prepare(X, dt)[0])
+        lat = self._lattice(grid.X, int(self.min_duration_), int(self.max_duration_), grid.cuts)
+        return lat, grid.X
 
     def pyro_model(self):
         """The learned model as a Pyro program (:class:`.pyro_model.PyroHSMM`)."""
@@ -620,7 +654,8 @@ class EMHSMMSegmenter(Segmenter):
 
         Each primitive's demonstrations are ``n_demos`` samples of its learned
         ProMP with durations drawn from its duration model (at least
-        ``n_basis`` steps); the library's ProMPs are then replaced by the
+        ``n_basis`` working steps), at the data's rate (``downsample_`` samples
+        per working step); the library's ProMPs are then replaced by the
         learned ones (so the library holds exactly the EM result). The
         transition graph is the library's own (end-to-start distances of the
         demonstrations); when some primitive would have no successor under the
@@ -649,8 +684,10 @@ class EMHSMMSegmenter(Segmenter):
         promps = self.promps()
         demos = {}
         for k, (name, p) in enumerate(promps.items()):
+            # durations are in working samples; demonstrations are at the data's rate
             lengths = np.exp(self.dur_mean_[k] + self.dur_std_[k] * rng.standard_normal(n_demos))
             lengths = np.maximum(np.rint(lengths).astype(int), max(b, int(self.min_duration_)))
+            lengths = lengths * int(getattr(self, "downsample_", 1))
             demos[name] = [p.sample(int(n), seed=rng)[0] for n in lengths]
         settings = {
             "em_hsmm": {
@@ -681,116 +718,3 @@ class EMHSMMSegmenter(Segmenter):
         for name, p in promps.items():
             lib.promps[name] = p
         return lib
-
-
-def _run_one(job) -> dict:
-    """The restarts at one basis size; module level so that workers can run it."""
-    params, X, ctx, b = job
-    if ctx["threads"]:
-        from threadpoolctl import threadpool_limits
-
-        with threadpool_limits(1):
-            return _run_one((params, X, {**ctx, "threads": False}, b))
-    seg = EMHSMMSegmenter(**params)
-    seg.smooth_, seg.spacing_ = ctx["smooth"], ctx["spacing"]
-    var, min_dur, user_max, n_obs = ctx["var"], ctx["min_dur"], ctx["max_dur"], ctx["n_obs"]
-    d = X[0].shape[1]
-    priors = em.Priors(
-        cov_strength=float(seg.cov_prior_strength),
-        cov_target=float(seg.cov_prior_scale) * var,
-        pseudocount=float(seg.pseudocount),
-        noise_floor=float(seg.noise_floor) ** 2 * var,
-        dur_std_floor=float(seg.dur_std_floor),
-        n_basis=b,
-        transitions=bool(seg.transitions),
-    )
-    lattice = seg._lattice(X, min_dur, user_max, ctx["cuts"])
-    stats = SegmentStats(X, lattice, b, None)
-    cache: dict = {}
-
-    def rebuild(support):
-        hi = min(user_max, max(support[1], min_dur + 1))
-        if hi >= int(lattice.seg_length.max()):
-            return None
-        if hi not in cache:
-            lat = seg._lattice(X, min_dur, hi, ctx["cuts"])
-            cache[hi] = (lat, SegmentStats(X, lat, b, None))
-        return cache[hi]
-
-    if (seg.engine, seg.duration, seg.emission) != _CLOSED_FORM:
-        from . import pyro_fit
-
-        return pyro_fit.run_one(seg, X, ctx, b, lattice, stats, priors)
-    rngs = [np.random.default_rng([int(seg.seed), r, b]) for r in range(int(seg.n_restarts))]
-    log: list[dict] = []
-    if ctx["labelled"] is not None:
-        cfg = {"n_iter": int(seg.n_iter), "tol": float(seg.tol), "n_obs": n_obs}
-        res, score, lattice, rec = supervision.refine_from_labels(
-            X, lattice, stats, priors, ctx["labelled"], cfg, rebuild
-        )
-        log.append(rec)
-    elif seg.n_primitives is None:
-        cfg = search.SearchSettings(
-            init_primitives=int(seg.init_primitives),
-            init_trajectories=int(seg.init_trajectories),
-            min_count=float(seg.min_count),
-            n_iter=int(seg.n_iter),
-            move_iter=int(seg.move_iter),
-            tol=float(seg.tol),
-            max_moves=int(seg.max_moves),
-            transitions=bool(seg.transitions),
-        )
-        res, score, lattice, _ = search.select_model(
-            X, lattice, stats, priors, cfg, ctx["scale"], rngs, n_obs, log, rebuild
-        )
-    else:
-        best = None
-        for r, rng in enumerate(rngs):
-            p0 = search.initial_library(
-                X,
-                lattice,
-                stats,
-                priors,
-                int(seg.n_primitives),
-                int(seg.init_trajectories),
-                16,
-                ctx["scale"],
-                rng,
-                exact_k=True,
-            )
-            if not seg.transitions:
-                p0 = _no_transitions(p0)
-            res = em.run_em(stats, lattice, p0, priors, int(seg.n_iter), float(seg.tol), n_obs)
-            score = search.bic(res, d, b, bool(seg.transitions))
-            log.append({**search._record("fixed", res, score, accepted=False), "restart": r})
-            if best is None or score > best[1]:
-                best = (res, score, len(log) - 1)
-        res, score, i = best
-        log[i]["accepted"] = True
-    for rec in log:
-        rec["n_basis"] = b
-    return {
-        "params": res.params,
-        "history": list(res.history),
-        "log_likelihood": float(res.log_likelihood),
-        "converged": bool(res.converged),
-        "count": res.acc.count.copy(),
-        "score": float(score),
-        "max_duration": int(lattice.max_duration),
-        "n_basis": int(b),
-        "log": log,
-    }
-
-
-def _no_transitions(params: em.HSMMParams) -> em.HSMMParams:
-    """Every segment draws its primitive from ``pi``: each row of ``A`` is ``pi``."""
-    k = params.n_primitives
-    return em.HSMMParams(
-        params.mu,
-        params.sigma,
-        params.noise,
-        params.log_pi,
-        np.repeat(params.log_pi[None], k, axis=0),
-        params.dur_mean,
-        params.dur_std,
-    )

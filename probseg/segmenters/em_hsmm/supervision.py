@@ -131,3 +131,25 @@ def refine_from_labels(X, lattice, stats, priors, labelled: dict, cfg: dict, reb
     score = search.bic(res, stats.n_dofs, stats.n_basis, priors.transitions)
     record = {**search._record("labels", res, score, accepted=True), "restart": 0}
     return res, score, lattice, record
+
+
+def on_working_grid(labelled: dict, grid) -> dict:
+    """The labelled boundaries placed on the working grid (:mod:`.working`).
+
+    Raises
+    ------
+    ValueError
+        When two boundaries of a trajectory fall on one working sample (a
+        segment shorter than the working step).
+    """
+    out = []
+    for n, b in enumerate(labelled["boundaries"]):
+        b = np.asarray(b, dtype=np.int64)
+        w = np.floor(b / grid.step + 0.5).astype(np.int64)  # as the cuts
+        if len(np.unique(w)) != len(w) or (len(w) and (w.min() <= 0 or w.max() >= len(grid.X[n]))):
+            raise ValueError(
+                f"boundaries[{n}]: a labelled segment is shorter than the working step "
+                f"({grid.step} samples); fit with downsample=1 or a smaller downsample"
+            )
+        out.append(w)
+    return {**labelled, "boundaries": out}

@@ -1,0 +1,183 @@
+"""One basis size of an EM/HSMM fit: the restarts, the model search and the final run.
+
+:meth:`EMHSMMSegmenter._fit <.segmenter.EMHSMMSegmenter>` runs :func:`run_one`
+once per value of its ``n_basis`` grid (in worker processes with
+``n_jobs > 1``; it is a module-level function of picklable inputs for that)
+and keeps the result with the best BIC.
+
+Search on a subsample
+---------------------
+The model search (over-complete starts, sparsification, moves:
+:func:`.search.select_model`) compares many models, each by a few EM
+iterations over every training trajectory. With more than
+``search_trajectories`` trajectories it runs on a random subsample of that
+many (drawn with the fit's seed), and the chosen library is then refined by
+EM on all trajectories to convergence; its BIC, on all trajectories, is the
+one compared across basis sizes. The search's cost is then bounded, and the
+fit grows with the number of trajectories only through the final EM run.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import em, search, supervision
+from .scoring import SegmentStats
+
+__all__ = ["run_one", "no_transitions", "CLOSED_FORM"]
+
+#: the engine, duration and emission of the closed-form fit
+CLOSED_FORM = ("closed_form", "lognormal", "gaussian")
+
+
+def run_one(job) -> dict:
+    """The restarts at one basis size; module level so that workers can run it.
+
+    ``job`` is ``(cls, params, X, ctx, b)``: the segmenter class and its
+    settings, the working signals, the fit's context and the basis size.
+    """
+    cls, params, X, ctx, b = job
+    if ctx["threads"]:
+        from threadpoolctl import threadpool_limits
+
+        with threadpool_limits(1):
+            return run_one((cls, params, X, {**ctx, "threads": False}, b))
+    seg = cls(**params)
+    seg.smooth_, seg.spacing_ = ctx["smooth"], ctx["spacing"]
+    var, min_dur, user_max, n_obs = ctx["var"], ctx["min_dur"], ctx["max_dur"], ctx["n_obs"]
+    d = X[0].shape[1]
+    priors = em.Priors(
+        cov_strength=float(seg.cov_prior_strength),
+        cov_target=float(seg.cov_prior_scale) * var,
+        pseudocount=float(seg.pseudocount),
+        noise_floor=float(seg.noise_floor) ** 2 * var,
+        dur_std_floor=float(seg.dur_std_floor),
+        n_basis=b,
+        transitions=bool(seg.transitions),
+    )
+    cuts = ctx["cuts"]
+    lattice = seg._lattice(X, min_dur, user_max, cuts)
+    stats = SegmentStats(X, lattice, b, None)
+
+    def rebuilder(Xs, cs, lat0):
+        cache: dict = {}
+
+        def rebuild(support):
+            hi = min(user_max, max(support[1], min_dur + 1))
+            if hi >= int(lat0.seg_length.max()):
+                return None
+            if hi not in cache:
+                lat = seg._lattice(Xs, min_dur, hi, cs)
+                cache[hi] = (lat, SegmentStats(Xs, lat, b, None))
+            return cache[hi]
+
+        return rebuild
+
+    if (seg.engine, seg.duration, seg.emission) != CLOSED_FORM:
+        from . import pyro_fit
+
+        return pyro_fit.run_one(seg, X, ctx, b, lattice, stats, priors)
+    rngs = [np.random.default_rng([int(seg.seed), r, b]) for r in range(int(seg.n_restarts))]
+    log: list[dict] = []
+    if ctx["labelled"] is not None:
+        cfg = {"n_iter": int(seg.n_iter), "tol": float(seg.tol), "n_obs": n_obs}
+        res, score, lattice, rec = supervision.refine_from_labels(
+            X, lattice, stats, priors, ctx["labelled"], cfg, rebuilder(X, cuts, lattice)
+        )
+        log.append(rec)
+    elif seg.n_primitives is None:
+        cfg = search.SearchSettings(
+            init_primitives=int(seg.init_primitives),
+            init_trajectories=int(seg.init_trajectories),
+            min_count=float(seg.min_count),
+            n_iter=int(seg.n_iter),
+            move_iter=int(seg.move_iter),
+            tol=float(seg.tol),
+            max_moves=int(seg.max_moves),
+            transitions=bool(seg.transitions),
+        )
+        sub = _subsample(len(X), seg.search_trajectories, int(seg.seed), b)
+        if sub is None:
+            res, score, lattice, _ = search.select_model(
+                X, lattice, stats, priors, cfg, ctx["scale"], rngs, n_obs, log,
+                rebuilder(X, cuts, lattice),
+            )  # fmt: skip
+        else:
+            Xs, cs = [X[i] for i in sub], [cuts[i] for i in sub]
+            lat_s = seg._lattice(Xs, min_dur, user_max, cs)
+            stats_s = SegmentStats(Xs, lat_s, b, None)
+            n_obs_s = int(sum(len(x) for x in Xs))
+            res_s, _, lat_s, _ = search.select_model(
+                Xs, lat_s, stats_s, priors, cfg, ctx["scale"], rngs, n_obs_s, log,
+                rebuilder(Xs, cs, lat_s),
+            )  # fmt: skip
+            for rec in log:
+                rec["trajectories"] = len(sub)
+            hi = int(lat_s.max_duration)
+            if hi < user_max:
+                lattice = seg._lattice(X, min_dur, hi, cuts)
+                stats = SegmentStats(X, lattice, b, None)
+            res = em.run_em(
+                stats, lattice, res_s.params, priors, int(seg.n_iter), float(seg.tol), n_obs
+            )
+            score = search.bic(res, d, b, bool(seg.transitions))
+            log.append({**search._record("all trajectories", res, score, True), "restart": -1})
+    else:
+        best = None
+        for r, rng in enumerate(rngs):
+            p0 = search.initial_library(
+                X,
+                lattice,
+                stats,
+                priors,
+                int(seg.n_primitives),
+                int(seg.init_trajectories),
+                16,
+                ctx["scale"],
+                rng,
+                exact_k=True,
+            )
+            if not seg.transitions:
+                p0 = no_transitions(p0)
+            res = em.run_em(stats, lattice, p0, priors, int(seg.n_iter), float(seg.tol), n_obs)
+            score = search.bic(res, d, b, bool(seg.transitions))
+            log.append({**search._record("fixed", res, score, accepted=False), "restart": r})
+            if best is None or score > best[1]:
+                best = (res, score, len(log) - 1)
+        res, score, i = best
+        log[i]["accepted"] = True
+    for rec in log:
+        rec["n_basis"] = b
+    return {
+        "params": res.params,
+        "history": list(res.history),
+        "log_likelihood": float(res.log_likelihood),
+        "converged": bool(res.converged),
+        "count": res.acc.count.copy(),
+        "score": float(score),
+        "max_duration": int(lattice.max_duration),
+        "n_basis": int(b),
+        "log": log,
+    }
+
+
+def _subsample(n: int, limit, seed: int, b: int):
+    """Sorted indices of the search's trajectories, or None to search on all ``n``."""
+    if limit is None or n <= int(limit):
+        return None
+    rng = np.random.default_rng([seed, 7919, b])
+    return np.sort(rng.choice(n, size=int(limit), replace=False))
+
+
+def no_transitions(params: em.HSMMParams) -> em.HSMMParams:
+    """Every segment draws its primitive from ``pi``: each row of ``A`` is ``pi``."""
+    k = params.n_primitives
+    return em.HSMMParams(
+        params.mu,
+        params.sigma,
+        params.noise,
+        params.log_pi,
+        np.repeat(params.log_pi[None], k, axis=0),
+        params.dur_mean,
+        params.dur_std,
+    )
