@@ -2,7 +2,7 @@
 
 For each training size ``n`` (default 50, 100, 200, 400 tasks), tasks are
 stitched from the built-in sandwich library (``probseg.stitch.stitch(lib, n,
-seed=seed)``, rest regime, 14 primitives) and
+seed=seed)``, ``--regime`` rest (default) or blend, 14 primitives) and
 :class:`probseg.segmenters.em_hsmm.EMHSMMSegmenter` is fitted on their Cartesian view
 without boundaries. It is then scored on held-out tasks (a different seed):
 
@@ -24,7 +24,8 @@ The last line gives the growth exponent of the fit time, the slope of
 Usage::
 
     python -m benchmarks.em_scaling [--sizes 50,100,200,400] [--n-test 100] [--seed 0]
-                                    [--restarts 3] [--jobs 2] [--csv out.csv]
+                                    [--regime rest|blend] [--restarts 3] [--jobs 2]
+                                    [--csv out.csv]
 
 ``--tiny`` runs a few tasks with tiny settings (used by the tests).
 """
@@ -65,6 +66,7 @@ def run(
     jobs: int = 1,
     tiny: bool = False,
     out=print,
+    regime: str = "rest",
 ):
     """Fit and score at every size; returns one dict per size."""
     from threadpoolctl import threadpool_limits
@@ -73,21 +75,25 @@ def run(
     from probseg.metrics import f_score, label_scores
     from probseg.segmenters.base import get_segmenter
     from probseg.segmenters.em_hsmm import EMHSMMSegmenter
-    from probseg.stitch import stitch
+    from probseg.stitch import StitchConfig, stitch
 
     lib = load_library("sandwich")
-    test = stitch(lib, n_test, seed=seed + 1000, dtype=np.float64)
+    cfg = StitchConfig(regime=regime)
+    test = stitch(lib, n_test, seed=seed + 1000, dtype=np.float64, config=cfg)
     lengths = [len(x) for x in test.trajectories("cartesian")]
     params = dict(TINY) if tiny else {}
     if restarts is not None:
         params["n_restarts"] = int(restarts)
     params["n_jobs"] = int(jobs)
     rows = []
-    out(f"sandwich, Cartesian view, {lib.n_primitives} true primitives; held-out: {n_test} tasks")
+    out(
+        f"sandwich, {regime} regime, Cartesian view, {lib.n_primitives} true primitives; "
+        f"held-out: {n_test} tasks; n_jobs={jobs}, one BLAS/torch thread per process"
+    )
     out(f"{'n':>5} {'fit_s':>8} {'K':>3} {'F':>6} {'P':>6} {'R':>6} {'ARI':>6} {'zvc_F':>6}")
     with threadpool_limits(1):
         for n in sizes:
-            train = stitch(lib, int(n), seed=seed, dtype=np.float64)
+            train = stitch(lib, int(n), seed=seed, dtype=np.float64, config=cfg)
             seg = EMHSMMSegmenter(seed=seed, **params)
             t0 = time.perf_counter()
             with warnings.catch_warnings():
@@ -101,6 +107,7 @@ def run(
             zvc = get_segmenter("zvc").fit(train.trajectories("cartesian"), dt=train.dt)
             fz = f_score(test.boundaries, zvc.predict(test), margin_s=0.1, dt=test.dt)
             row = {
+                "regime": regime,
                 "n_train": int(n),
                 "fit_s": fit_s,
                 "K": int(seg.n_primitives_),
@@ -128,6 +135,7 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", default="50,100,200,400", help="training sizes, comma-separated")
     ap.add_argument("--n-test", type=int, default=100, help="held-out tasks")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--regime", choices=["rest", "blend"], default="rest")
     ap.add_argument("--restarts", type=int, default=None, help="n_restarts of the segmenter")
     ap.add_argument(
         "--jobs", type=int, default=2, help="n_jobs of the segmenter (worker processes)"
@@ -138,7 +146,9 @@ def main(argv=None) -> int:
     sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
     if not sizes or min(sizes) < 1:
         ap.error("--sizes must list positive integers")
-    rows = run(sizes, args.n_test, args.seed, args.restarts, args.jobs, tiny=args.tiny)
+    rows = run(
+        sizes, args.n_test, args.seed, args.restarts, args.jobs, tiny=args.tiny, regime=args.regime
+    )
     if args.csv:
         with open(args.csv, "w", newline="") as fh:
             w = csv.DictWriter(fh, fieldnames=list(rows[0]))

@@ -11,10 +11,11 @@ The model search (over-complete starts, sparsification, moves:
 :func:`.search.select_model`) compares many models, each by a few EM
 iterations over every training trajectory. With more than
 ``search_trajectories`` trajectories it runs on a random subsample of that
-many (drawn with the fit's seed), and the chosen library is then refined by
-EM on all trajectories to convergence; its BIC, on all trajectories, is the
-one compared across basis sizes. The search's cost is then bounded, and the
-fit grows with the number of trajectories only through the final EM run.
+many (drawn with the fit's seed). The basis sizes are compared by the BIC
+of their searched models on that subsample, and the winner's library is
+then refined by EM on all trajectories to convergence (:func:`refine_all`).
+The search's cost is then bounded, and the fit grows with the number of
+trajectories only through that one final EM run.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import numpy as np
 from . import em, search, supervision
 from .scoring import SegmentStats
 
-__all__ = ["run_one", "no_transitions", "CLOSED_FORM"]
+__all__ = ["run_one", "refine_all", "no_transitions", "CLOSED_FORM"]
 
 #: the engine, duration and emission of the closed-form fit
 CLOSED_FORM = ("closed_form", "lognormal", "gaussian")
@@ -44,17 +45,9 @@ def run_one(job) -> dict:
             return run_one((cls, params, X, {**ctx, "threads": False}, b))
     seg = cls(**params)
     seg.smooth_, seg.spacing_ = ctx["smooth"], ctx["spacing"]
-    var, min_dur, user_max, n_obs = ctx["var"], ctx["min_dur"], ctx["max_dur"], ctx["n_obs"]
+    min_dur, user_max, n_obs = ctx["min_dur"], ctx["max_dur"], ctx["n_obs"]
     d = X[0].shape[1]
-    priors = em.Priors(
-        cov_strength=float(seg.cov_prior_strength),
-        cov_target=float(seg.cov_prior_scale) * var,
-        pseudocount=float(seg.pseudocount),
-        noise_floor=float(seg.noise_floor) ** 2 * var,
-        dur_std_floor=float(seg.dur_std_floor),
-        n_basis=b,
-        transitions=bool(seg.transitions),
-    )
+    priors = _priors(seg, ctx["var"], b)
     cuts = ctx["cuts"]
     lattice = seg._lattice(X, min_dur, user_max, cuts)
     stats = SegmentStats(X, lattice, b, None)
@@ -107,21 +100,15 @@ def run_one(job) -> dict:
             lat_s = seg._lattice(Xs, min_dur, user_max, cs)
             stats_s = SegmentStats(Xs, lat_s, b, None)
             n_obs_s = int(sum(len(x) for x in Xs))
-            res_s, _, lat_s, _ = search.select_model(
+            res_s, score_s, lat_s, _ = search.select_model(
                 Xs, lat_s, stats_s, priors, cfg, ctx["scale"], rngs, n_obs_s, log,
                 rebuilder(Xs, cs, lat_s),
             )  # fmt: skip
             for rec in log:
                 rec["trajectories"] = len(sub)
-            hi = int(lat_s.max_duration)
-            if hi < user_max:
-                lattice = seg._lattice(X, min_dur, hi, cuts)
-                stats = SegmentStats(X, lattice, b, None)
-            res = em.run_em(
-                stats, lattice, res_s.params, priors, int(seg.n_iter), float(seg.tol), n_obs
-            )
-            score = search.bic(res, d, b, bool(seg.transitions))
-            log.append({**search._record("all trajectories", res, score, True), "restart": -1})
+            out = _result(res_s, score_s, lat_s, b, log)
+            out["refine"] = True  # by refine_all, if this basis size wins
+            return out
     else:
         best = None
         for r, rng in enumerate(rngs):
@@ -146,6 +133,44 @@ def run_one(job) -> dict:
                 best = (res, score, len(log) - 1)
         res, score, i = best
         log[i]["accepted"] = True
+    return _result(res, score, lattice, b, log)
+
+
+def refine_all(job, out: dict) -> dict:
+    """The searched library of ``out`` (a subsample's) refined by EM on every trajectory of ``job``.
+
+    The lattice keeps the duration limit the search reached; the result's
+    BIC is on all trajectories, and the search log gains one record
+    (``"all trajectories"``).
+    """
+    cls, params, X, ctx, b = job
+    seg = cls(**params)
+    seg.smooth_, seg.spacing_ = ctx["smooth"], ctx["spacing"]
+    priors = _priors(seg, ctx["var"], b)
+    lattice = seg._lattice(X, ctx["min_dur"], min(ctx["max_dur"], out["max_duration"]), ctx["cuts"])
+    stats = SegmentStats(X, lattice, b, None)
+    res = em.run_em(
+        stats, lattice, out["params"], priors, int(seg.n_iter), float(seg.tol), ctx["n_obs"]
+    )
+    score = search.bic(res, X[0].shape[1], b, bool(seg.transitions))
+    log = list(out["log"])
+    log.append({**search._record("all trajectories", res, score, True), "restart": -1})
+    return _result(res, score, lattice, b, log)
+
+
+def _priors(seg, var, b: int) -> em.Priors:
+    return em.Priors(
+        cov_strength=float(seg.cov_prior_strength),
+        cov_target=float(seg.cov_prior_scale) * var,
+        pseudocount=float(seg.pseudocount),
+        noise_floor=float(seg.noise_floor) ** 2 * var,
+        dur_std_floor=float(seg.dur_std_floor),
+        n_basis=b,
+        transitions=bool(seg.transitions),
+    )
+
+
+def _result(res: em.EMResult, score: float, lattice, b: int, log: list) -> dict:
     for rec in log:
         rec["n_basis"] = b
     return {

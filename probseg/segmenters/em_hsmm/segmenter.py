@@ -473,10 +473,14 @@ class EMHSMMSegmenter(Segmenter):
                 results = list(ex.map(fitting.run_one, jobs))
         log: list[dict] = []
         best = None
-        for out in results:  # in job order: the result does not depend on n_jobs
+        for job, out in zip(jobs, results, strict=True):  # in job order: same for any n_jobs
             log.extend(out["log"])
-            if best is None or out["score"] > best["score"]:
-                best = out
+            if best is None or out["score"] > best[1]["score"]:
+                best = (job, out)
+        if best[1].get("refine"):  # searched on a subsample: refit the winner on all
+            best = (best[0], fitting.refine_all(*best))
+            log.append(best[1]["log"][-1])
+        best = best[1]
         self.n_basis_ = int(best["n_basis"])
         params = best["params"]
         if not params.is_finite() or not np.all(np.isfinite(best["history"])):
