@@ -9,7 +9,7 @@ export OMP_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 
-.PHONY: test compare lint venv clean
+.PHONY: test compare compare-full lint venv clean
 
 venv: $(STAMP)
 
@@ -28,6 +28,9 @@ test: $(STAMP)
 
 compare: $(STAMP)
 	$(PY) -m benchmarks.compare
+
+compare-full: $(STAMP)
+	$(PY) -m benchmarks.compare --full
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -481,3 +481,15 @@ def test_compare_real_suite_reports_the_sim_to_real_gap(
     line = next(ln for ln in suite.splitlines() if ln.startswith("| wipe | compare_spies"))
     f = next(float(r["f"]) for r in spy if r["headline"] == "True")
     assert line == f"| wipe | compare_spies:StitchedSpy | 0.875 | {f:.3f} | {0.875 - f:.3f} |"
+
+
+def test_default_sizes_are_the_quick_run_and_full_is_the_paper_scale():
+    from benchmarks.compare.cli import build_parser, resolve_sizes
+
+    ap = build_parser()
+    quick = resolve_sizes(ap.parse_args([]))
+    assert (quick.n_train, quick.n_test) == (200, 100)
+    full = resolve_sizes(ap.parse_args(["--full"]))
+    assert (full.n_train, full.n_test) == (500, 200)
+    mixed = resolve_sizes(ap.parse_args(["--full", "--n-test", "7"]))
+    assert (mixed.n_train, mixed.n_test) == (500, 7)

@@ -135,7 +135,13 @@ for _k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 #   report      console table, compare.csv, compare.md, plots
 #   cli         the options and main
 from benchmarks.compare import cli  # noqa: E402
-from benchmarks.compare.cli import DEFAULT_N_TEST, DEFAULT_N_TRAIN, preview  # noqa: E402
+from benchmarks.compare.cli import (  # noqa: E402
+    DEFAULT_N_TEST,
+    DEFAULT_N_TRAIN,
+    FULL_N_TEST,
+    FULL_N_TRAIN,
+    preview,
+)
 from benchmarks.compare.data import (  # noqa: E402
     TestSet,
     cache_path,
@@ -215,6 +221,8 @@ __all__ = [
     "DaskExecutor",
     "DEFAULT_N_TEST",
     "DEFAULT_N_TRAIN",
+    "FULL_N_TEST",
+    "FULL_N_TRAIN",
     "EXTRA_MARGINS_S",
     "FOLDS_LOG",
     "GROUPS",

@@ -33,9 +33,13 @@ from benchmarks.compare.scoring import HEADLINE_MARGIN_S, Result
 from benchmarks.compare.segmenters import Entry, parse_params, resolve_segmenters
 from benchmarks.compare.visual import write_report
 
-#: default sizes of the generated training and test sets (tasks per regime)
-DEFAULT_N_TRAIN = 500
-DEFAULT_N_TEST = 200
+#: default sizes of the generated training and test sets (tasks per regime): a run of every
+#: default segmenter in both regimes within minutes on a 2-core CPU
+DEFAULT_N_TRAIN = 200
+DEFAULT_N_TEST = 100
+#: the sizes of ``--full`` (the paper-scale comparison)
+FULL_N_TRAIN = 500
+FULL_N_TEST = 200
 
 
 class _HelpFormatter(argparse.RawDescriptionHelpFormatter):
@@ -70,10 +74,22 @@ def build_parser(description: str | None = None) -> argparse.ArgumentParser:
     )
     ap.add_argument("--library", default="sandwich", help="library spec (see load_library)")
     ap.add_argument(
-        "--n-train", type=int, default=DEFAULT_N_TRAIN, help="training tasks per regime"
+        "--n-train",
+        type=int,
+        default=None,
+        help=f"training tasks per regime (default: {DEFAULT_N_TRAIN}; --full: {FULL_N_TRAIN})",
     )
     ap.add_argument(
-        "--n-test", type=int, default=DEFAULT_N_TEST, help="test tasks per regime (0: none)"
+        "--n-test",
+        type=int,
+        default=None,
+        help=f"test tasks per regime, 0: none (default: {DEFAULT_N_TEST}; --full: {FULL_N_TEST})",
+    )
+    ap.add_argument(
+        "--full",
+        action="store_true",
+        help=f"the full-size comparison: {FULL_N_TRAIN} training and {FULL_N_TEST} test tasks "
+        "per regime (--n-train / --n-test still win)",
     )
     ap.add_argument(
         "--regime", choices=["rest", "blend", "both"], default="both", help="boundary regime(s)"
@@ -180,7 +196,7 @@ def main(argv=None, description: str | None = None) -> int:
     ``description`` heads ``--help``.
     """
     argv = list(sys.argv[1:] if argv is None else argv)
-    args = build_parser(description).parse_args(argv)
+    args = resolve_sizes(build_parser(description).parse_args(argv))
     set_show_tracebacks(args.traceback)
     out = Path(args.out)
     t_start = time.perf_counter()
@@ -243,6 +259,15 @@ def main(argv=None, description: str | None = None) -> int:
         f"{os.environ.get('OMP_NUM_THREADS')})"
     )
     return 0
+
+
+def resolve_sizes(args: argparse.Namespace) -> argparse.Namespace:
+    """``--n-train`` / ``--n-test`` where not given: the defaults, or those of ``--full``."""
+    if args.n_train is None:
+        args.n_train = FULL_N_TRAIN if args.full else DEFAULT_N_TRAIN
+    if args.n_test is None:
+        args.n_test = FULL_N_TEST if args.full else DEFAULT_N_TEST
+    return args
 
 
 def preview(args, out: Path) -> int:
