@@ -141,3 +141,13 @@ def test_labelled_segments_shorter_than_the_step_are_refused():
     seg = EMHSMMSegmenter(init="labels", downsample=4, **dict(SMALL, n_primitives=None))
     with pytest.raises(ValueError, match=r"boundaries\[1\]: a labelled segment is shorter"):
         seg.fit(X, boundaries=B, labels=labels, dt=DT)
+
+
+def test_closed_loop_benchmark_runs_at_a_tiny_size(capsys):
+    from benchmarks import closed_loop
+
+    assert closed_loop.main(["--tiny", "--n-train", "6", "--n-test", "3", "--n-stitched", "6",
+                             "--regime", "rest"]) == 0  # fmt: skip
+    out = capsys.readouterr().out
+    for method in ("closed_loop", "em_hsmm", "zvc", "neural_supervised"):
+        assert f"rest   {method}" in out

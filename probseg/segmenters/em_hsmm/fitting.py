@@ -100,9 +100,10 @@ def run_one(job) -> dict:
             lat_s = seg._lattice(Xs, min_dur, user_max, cs)
             stats_s = SegmentStats(Xs, lat_s, b, None)
             n_obs_s = int(sum(len(x) for x in Xs))
+            # the final run on the subsample only ranks the basis sizes: loose tolerance
             res_s, score_s, lat_s, _ = search.select_model(
                 Xs, lat_s, stats_s, priors, cfg, ctx["scale"], rngs, n_obs_s, log,
-                rebuilder(Xs, cs, lat_s),
+                rebuilder(Xs, cs, lat_s), final_tol=10.0 * float(seg.tol),
             )  # fmt: skip
             for rec in log:
                 rec["trajectories"] = len(sub)

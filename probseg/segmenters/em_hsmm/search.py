@@ -14,8 +14,9 @@ The number of primitives ``K`` is chosen by the model, not given by the user:
    trajectories), the start has half as many primitives as there are
    segments (a documented fallback, no error).
 2. **Sparsification.** During EM, a primitive whose expected number of
-   segments falls under ``min_count`` is removed (it explains nothing). Of
-   the restarts, the one with the best BIC is searched further.
+   segments falls under ``min_count`` is removed (it explains nothing). Each
+   start runs at most ``start_iter`` (30) iterations: the starts are only
+   compared. Of the restarts, the one with the best BIC is searched further.
 3. **Moves, accepted by BIC.** From the converged model, greedy moves are
    tried in this order: *remove* all primitives under ``prune_fraction`` (0.2)
    of the median count at once, *remove* one of the three smallest primitives
@@ -78,6 +79,7 @@ class SearchSettings:
     n_merge: int = 4
     n_phase: int = 16
     transitions: bool = True
+    start_iter: int | None = 30
 
 
 def n_parameters(k: int, d: int, b: int, transitions: bool = True) -> int:
@@ -252,7 +254,17 @@ def duration_support(params: em.HSMMParams, n_std: float = 4.0) -> tuple[int, in
 
 
 def select_model(
-    X, lattice, stats, priors, cfg: SearchSettings, scale, rngs, n_obs, log, rebuild=None
+    X,
+    lattice,
+    stats,
+    priors,
+    cfg: SearchSettings,
+    scale,
+    rngs,
+    n_obs,
+    log,
+    rebuild=None,
+    final_tol: float | None = None,
 ):
     """Steps 1-4 of the module docstring; returns the final EM result, its BIC and the lattice.
 
@@ -263,11 +275,15 @@ def select_model(
     duration range ``(lo, hi)`` in samples to a new ``(lattice, stats)`` pair:
     after the first EM run of a start, the lattice is cut down to the
     durations that the primitives support (``duration_support``), which makes
-    the later runs faster.
+    the later runs faster. ``cfg.start_iter`` (optional) caps the iterations
+    of each start's runs (the starts are only compared; the chosen one is
+    refined by the moves and the final run). ``final_tol`` (default
+    ``cfg.tol``) is the tolerance of the final run.
     """
     d, b = stats.n_dofs, stats.n_basis
     loose = 10.0 * cfg.tol  # the search compares models; only the final run needs tol
     starts = []
+    start_iter = cfg.n_iter if cfg.start_iter is None else min(cfg.n_iter, cfg.start_iter)
     for i, rng in enumerate(rngs):
         p0 = initial_library(
             X,
@@ -280,14 +296,14 @@ def select_model(
             scale,
             rng,
         )
-        res = em.run_em(stats, lattice, p0, priors, cfg.n_iter, loose, n_obs, cfg.min_count)
+        res = em.run_em(stats, lattice, p0, priors, start_iter, loose, n_obs, cfg.min_count)
         lat_i, stats_i = lattice, stats
         if rebuild is not None:
             new = rebuild(duration_support(res.params))
             if new is not None:
                 lat_i, stats_i = new
                 res = em.run_em(
-                    stats_i, lat_i, res.params, priors, cfg.n_iter, loose, n_obs, cfg.min_count
+                    stats_i, lat_i, res.params, priors, start_iter, loose, n_obs, cfg.min_count
                 )
         score = bic(res, d, b, cfg.transitions)
         log.append({**_record("start", res, score, accepted=False), "restart": i})
@@ -316,7 +332,8 @@ def select_model(
                 break
             if trials >= cfg.max_moves:
                 break
-    final = em.run_em(stats, lattice, res.params, priors, cfg.n_iter, cfg.tol, n_obs)
+    tol = cfg.tol if final_tol is None else final_tol
+    final = em.run_em(stats, lattice, res.params, priors, cfg.n_iter, tol, n_obs)
     score = bic(final, d, b, cfg.transitions)
     log.append({**_record("final", final, score, accepted=True), "restart": best})
     return final, score, lattice, stats
