@@ -271,25 +271,46 @@ def test_recovers_boundaries_primitives_and_labels(pause_data, learned):
     assert learned.converged_
 
 
+def _check_search(log, b: int, n_restarts: int):
+    """The starts and accepted moves of the search at basis size ``b``."""
+    runs = [r for r in log if r["n_basis"] == b]
+    starts = [r for r in runs if r["move"] == "start"]
+    assert len(starts) == n_restarts
+    best = max(starts, key=lambda r: r["bic"])
+    assert best["accepted"] and sum(r["accepted"] for r in starts) == 1
+    # accepted moves raise the BIC, one after another
+    moves = [r["bic"] for r in runs if r["accepted"] and r["move"] not in ("start", "final")]
+    assert all(y > x for x, y in zip([best["bic"], *moves], moves, strict=False))
+
+
 def test_model_selection_starts_overcomplete_and_keeps_the_best_bic(learned):
     log = learned.search_log_
-    assert log[0]["move"] == "start" and log[-1]["move"] == "final"
+    assert log[0]["move"] == "start" and log[-1]["move"] in ("final", "from n_basis=10")
     assert max(r["n_primitives"] for r in log) > learned.n_primitives_
-    for b in (10, 15):
-        runs = [r for r in log if r["n_basis"] == b]
-        starts = [r for r in runs if r["move"] == "start"]
-        assert len(starts) == learned.n_restarts
-        best = max(starts, key=lambda r: r["bic"])
-        assert best["accepted"] and sum(r["accepted"] for r in starts) == 1
-        # accepted moves raise the BIC, one after another
-        moves = [r["bic"] for r in runs if r["accepted"] and r["move"] not in ("start", "final")]
-        assert all(y > x for x, y in zip([best["bic"], *moves], moves, strict=False))
-    # the basis size is chosen by BIC too: every grid value ran, the best final BIC won
-    finals = [r for r in log if r["move"] == "final"]
-    assert {r["n_basis"] for r in finals} == {10, 15} and learned.n_basis_ in (10, 15)
-    assert learned.bic_ == pytest.approx(max(r["bic"] for r in finals))
+    # basis_search="smallest": the search runs at 10 only, its model is carried to 15
+    _check_search(log, 10, learned.n_restarts)
+    assert [r["move"] for r in log if r["n_basis"] == 15] == ["from n_basis=10"]
+    # the basis size is chosen by BIC too: the best of the two wins
+    ranked = [r for r in log if r["move"] in ("final", "from n_basis=10")]
+    assert {r["n_basis"] for r in ranked} == {10, 15} and learned.n_basis_ in (10, 15)
+    assert learned.bic_ == pytest.approx(max(r["bic"] for r in ranked))
     k, d, b = 4, 3, 15
     assert search.n_parameters(k, d, b) == k * (2 * d * b + 2) + k * (k - 1) + k - 1
+
+
+def test_every_basis_size_searched_on_request(pause_data, learned):
+    seg = EMHSMMSegmenter(**{**FAST, "basis_search": "each"}).fit(pause_data[0])
+    log = seg.search_log_
+    for b in (10, 15):
+        _check_search(log, b, seg.n_restarts)
+    finals = [r for r in log if r["move"] == "final"]
+    assert {r["n_basis"] for r in finals} == {10, 15}
+    assert seg.bic_ == pytest.approx(max(r["bic"] for r in finals))
+    # the search at 10 is the same in both modes
+    first = [r for r in log if r["n_basis"] == 10]
+    assert first == [r for r in learned.search_log_ if r["n_basis"] == 10]
+    with pytest.raises(ValueError, match="basis_search must be 'smallest' or 'each'"):
+        EMHSMMSegmenter(basis_search="all").fit(pause_data[0])
 
 
 def test_split_and_merge_moves_give_valid_models():

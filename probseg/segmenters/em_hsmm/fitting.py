@@ -11,11 +11,22 @@ The model search (over-complete starts, sparsification, moves:
 :func:`.search.select_model`) compares many models, each by a few EM
 iterations over every training trajectory. With more than
 ``search_trajectories`` trajectories it runs on a random subsample of that
-many (drawn with the fit's seed). The basis sizes are compared by the BIC
-of their searched models on that subsample, and the winner's library is
+many (drawn with the fit's seed, the same for every basis size). The basis
+sizes are compared by the BIC of their models on that subsample, and the winner's library is
 then refined by EM on all trajectories to convergence (:func:`refine_all`).
 The search's cost is then bounded, and the fit grows with the number of
 trajectories only through that one final EM run.
+
+One search for the basis grid
+-----------------------------
+With ``basis_search="smallest"`` (the default), only the smallest basis size
+of the grid is searched; every other size starts from that model's
+segmentation of the same trajectories (:func:`transfer`: a hard M-step at
+that size, then EM with sparsification), and the BIC ranks them all. The
+number of primitives is a property of the movements more than of the
+basis, and a search at the smallest basis costs about a third of one at
+1.5 times as many basis functions (the factorisations grow with the cube of
+``D B``). ``basis_search="each"`` searches every size.
 """
 
 from __future__ import annotations
@@ -25,7 +36,7 @@ import numpy as np
 from . import em, search, supervision
 from .scoring import SegmentStats
 
-__all__ = ["run_one", "refine_all", "no_transitions", "CLOSED_FORM"]
+__all__ = ["run_one", "transfer", "refine_all", "no_transitions", "CLOSED_FORM"]
 
 #: the engine, duration and emission of the closed-form fit
 CLOSED_FORM = ("closed_form", "lognormal", "gaussian")
@@ -89,12 +100,15 @@ def run_one(job) -> dict:
             max_moves=int(seg.max_moves),
             transitions=bool(seg.transitions),
         )
-        sub = _subsample(len(X), seg.search_trajectories, int(seg.seed), b)
+        sub = _subsample(len(X), seg.search_trajectories, int(seg.seed))
         if sub is None:
             res, score, lattice, _ = search.select_model(
                 X, lattice, stats, priors, cfg, ctx["scale"], rngs, n_obs, log,
                 rebuilder(X, cuts, lattice),
             )  # fmt: skip
+            out = _result(res, score, lattice, b, log)
+            out["sub"] = None
+            return out
         else:
             Xs, cs = [X[i] for i in sub], [cuts[i] for i in sub]
             lat_s = seg._lattice(Xs, min_dur, user_max, cs)
@@ -109,6 +123,7 @@ def run_one(job) -> dict:
                 rec["trajectories"] = len(sub)
             out = _result(res_s, score_s, lat_s, b, log)
             out["refine"] = True  # by refine_all, if this basis size wins
+            out["sub"] = sub
             return out
     else:
         best = None
@@ -187,11 +202,58 @@ def _result(res: em.EMResult, score: float, lattice, b: int, log: list) -> dict:
     }
 
 
-def _subsample(n: int, limit, seed: int, b: int):
+def transfer(job, out: dict) -> dict:
+    """The library searched at another basis size (``out``) carried to the basis size of ``job``.
+
+    The other model's Viterbi segmentation and labels of the search's
+    trajectories (the same subsample) give hard segments; a hard M-step at
+    this basis size starts EM with the sparsification of the search (a
+    primitive explaining fewer than ``min_count`` segments is removed). The
+    result is ranked by its BIC on those trajectories like a searched one.
+    """
+    cls, params, X, ctx, b = job
+    seg = cls(**params)
+    seg.smooth_, seg.spacing_ = ctx["smooth"], ctx["spacing"]
+    priors = _priors(seg, ctx["var"], b)
+    sub = out["sub"]
+    Xs = X if sub is None else [X[i] for i in sub]
+    cs = ctx["cuts"] if sub is None else [ctx["cuts"][i] for i in sub]
+    lat = seg._lattice(Xs, ctx["min_dur"], min(ctx["max_dur"], out["max_duration"]), cs)
+    other = out["params"]
+    scores = em.segment_log_scores(SegmentStats(Xs, lat, int(out["n_basis"]), None), other)
+    paths, _ = lat.viterbi(scores, other.log_pi, other.log_a)
+    stats = SegmentStats(Xs, lat, b, None)
+    p0 = em.init_params(
+        stats,
+        [[sid for sid, _ in p] for p in paths],
+        [[k for _, k in p] for p in paths],
+        other.n_primitives,
+        priors,
+    )
+    if not seg.transitions:
+        p0 = no_transitions(p0)
+    n_obs = int(sum(len(x) for x in Xs))
+    tol = float(seg.tol)
+    res = em.run_em(
+        stats, lat, p0, priors, int(seg.n_iter), 10.0 * tol, n_obs, float(seg.min_count)
+    )
+    if sub is None:  # no refinement follows: the final run at the tolerance, fixed K
+        res = em.run_em(stats, lat, res.params, priors, int(seg.n_iter), tol, n_obs)
+    score = search.bic(res, stats.n_dofs, b, bool(seg.transitions))
+    rec = {**search._record(f"from n_basis={out['n_basis']}", res, score, True), "restart": -1}
+    if sub is not None:
+        rec["trajectories"] = len(sub)
+    result = _result(res, score, lat, b, [rec])
+    result["refine"] = sub is not None
+    result["sub"] = sub
+    return result
+
+
+def _subsample(n: int, limit, seed: int):
     """Sorted indices of the search's trajectories, or None to search on all ``n``."""
     if limit is None or n <= int(limit):
         return None
-    rng = np.random.default_rng([seed, 7919, b])
+    rng = np.random.default_rng([seed, 7919])
     return np.sort(rng.choice(n, size=int(limit), replace=False))
 
 

@@ -48,7 +48,7 @@ class EMHSMMSegmenter(Segmenter):
         At most this many training trajectories feed the initial clustering.
     n_basis : int or sequence of int
         Basis functions per DoF of every ProMP; a sequence is a grid from
-        which the model picks by BIC (every value gets ``n_restarts`` runs).
+        which the model picks by BIC (see ``basis_search``).
         The resolution matters: with many basis functions, simple neighbouring
         primitives can merge into one; with few, complex primitives split at
         their pauses. The default lets the data choose between 10 and 15.
@@ -139,6 +139,10 @@ class EMHSMMSegmenter(Segmenter):
         The model search runs on a random subsample of at most this many
         training trajectories; the chosen library is then refined by EM on all
         of them (:mod:`.fitting`). None: search on all.
+    basis_search : {"smallest", "each"}
+        With an ``n_basis`` grid and the model search: search the smallest
+        basis size only and carry its model to the others (default), or
+        search every size (:mod:`.fitting`).
     seed : int
         Seed of every random choice.
 
@@ -235,6 +239,7 @@ class EMHSMMSegmenter(Segmenter):
         n_jobs: int = 1,
         downsample="auto",
         search_trajectories: int | None = 60,
+        basis_search: str = "smallest",
         seed: int = 0,
     ):
         self.n_primitives = n_primitives
@@ -275,6 +280,7 @@ class EMHSMMSegmenter(Segmenter):
         self.n_jobs = n_jobs
         self.downsample = downsample
         self.search_trajectories = search_trajectories
+        self.basis_search = basis_search
         self.seed = seed
 
     @classmethod
@@ -322,6 +328,10 @@ class EMHSMMSegmenter(Segmenter):
         working.check_downsample(self.downsample)
         if self.search_trajectories is not None:
             positive_int("search_trajectories", 2)
+        if self.basis_search not in ("smallest", "each"):
+            raise ValueError(
+                f"basis_search must be 'smallest' or 'each'; got {self.basis_search!r}"
+            )
         if self.candidate_columns is not None:
             positive_int("candidate_columns")
         self._basis_grid()
@@ -462,7 +472,16 @@ class EMHSMMSegmenter(Segmenter):
         }
         params = self.get_params()
         jobs = [(type(self), params, grid.X, ctx, b) for b in self._basis_grid()]
-        if int(self.n_jobs) == 1 or len(jobs) == 1:
+        carried = (
+            self.basis_search == "smallest"
+            and self.n_primitives is None
+            and labelled is None
+            and (self.engine, self.duration, self.emission) == fitting.CLOSED_FORM
+        )
+        if carried and len(jobs) > 1:  # one search, carried to the other basis sizes
+            first = fitting.run_one(jobs[0])
+            results = [first] + [fitting.transfer(job, first) for job in jobs[1:]]
+        elif int(self.n_jobs) == 1 or len(jobs) == 1:
             results = [fitting.run_one(job) for job in jobs]
         else:
             import multiprocessing as mp
