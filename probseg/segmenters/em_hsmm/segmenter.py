@@ -663,6 +663,9 @@ class EMHSMMSegmenter(Segmenter):
     def sample_trajectory(self, n_segments: int, seed=None):
         """Generate a trajectory from the learned model (see :meth:`PyroHSMM.sample_trajectory`).
 
+        It is on the working grid: one sample per ``working_dt_`` (``downsample_`` steps of
+        the training data).
+
         Returns
         -------
         trajectory : ndarray, shape (T, D)
