@@ -70,7 +70,8 @@ def spy_module(tmp_path_factory):
                     if self.log:
                         with open(self.log, "a") as fh:
                             fh.write(json.dumps({"n": len(X), "dt": dt,
-                                                 "T": [len(x) for x in X]}) + "\\n")
+                                                 "T": [len(x) for x in X],
+                                                 "b": boundaries is not None}) + "\\n")
 
                 def _predict(self, X, dt):
                     k = self.n_segments
@@ -181,7 +182,7 @@ def test_compare_test_data_and_module_class(tmp_path, toy_library, toy_library_f
     assert all(r["label_ari"] != "" for r in spy)
     assert all(r["label_ari"] == "" for r in rows if r["segmenter"] == "uniform")
     fits = [json.loads(line) for line in log.read_text().splitlines()]
-    assert fits == [{"n": 8, "dt": 0.01, "T": fits[0]["T"]}]
+    assert fits == [{"n": 8, "dt": 0.01, "T": fits[0]["T"], "b": True}]
 
 
 def test_compare_real_recordings(tmp_path, toy_library, spy_module, monkeypatch):
@@ -493,3 +494,25 @@ def test_default_sizes_are_the_quick_run_and_full_is_the_paper_scale():
     assert (full.n_train, full.n_test) == (500, 200)
     mixed = resolve_sizes(ap.parse_args(["--full", "--n-test", "7"]))
     assert (mixed.n_train, mixed.n_test) == (500, 7)
+
+
+def test_compare_real_unlabelled_fits_without_boundaries(tmp_path, toy_library, spy_module,
+                                                         monkeypatch, capsys):  # fmt: skip
+    monkeypatch.syspath_prepend(str(spy_module))
+    folder = make_recordings(toy_library, tmp_path / "recs", own_dt=0.02)
+    log = tmp_path / "spy.log"
+    base = ["--real", str(folder), "--no-progress", "--no-report"]
+    spy = ["--segmenters", "zvc,compare_spies:Spy"]
+    spy += ["--param", f"compare_spies:Spy.log={json.dumps(str(log))}"]
+    assert compare.main(base + spy + ["--out", str(tmp_path / "a"), "--unlabelled"]) == 0
+    calls = [json.loads(line) for line in log.read_text().splitlines()]
+    assert len(calls) == 3 and not any(c["b"] for c in calls)  # no boundaries in any fold
+    rows = read_rows(tmp_path / "a" / "compare.csv")
+    assert rows and all(r["error"] == "" for r in rows)
+    log.unlink()
+    assert compare.main(base + spy + ["--out", str(tmp_path / "b")]) == 0
+    assert all(json.loads(line)["b"] for line in log.read_text().splitlines())
+    # segmenters that learn from labels are refused, naming them
+    bad = ["--segmenters", "zvc,compare_spies:LabelledSpy", "--unlabelled", "--out", str(tmp_path)]
+    assert compare.main(base + bad) == 2
+    assert "compare_spies:LabelledSpy" in capsys.readouterr().err

@@ -125,6 +125,13 @@ def build_parser(description: str | None = None) -> argparse.ArgumentParser:
         help="with --nan interpolate: the longest gap filled (s; default 0.1)",
     )
     ap.add_argument(
+        "--unlabelled",
+        action="store_true",
+        help="--real / --real-suite: fit every segmenter on the training recordings without "
+        "their boundaries and labels (the unsupervised protocol: detectors that tune on labels "
+        "keep their default settings; segmenters that need labels are refused)",
+    )
+    ap.add_argument(
         "--real-suite",
         default=None,
         metavar="ROOT",
@@ -219,6 +226,16 @@ def main(argv=None, description: str | None = None) -> int:
         suite_groups = parse_suite_groups(args.suite_group_by, suite)
         for p in args.real or []:
             require_folder(p)
+        if args.unlabelled:
+            need = [
+                e.spec
+                for e in entries
+                if e.cls.supervised or getattr(e.cls, "trains_on_stitched", False)
+            ]
+            if need:
+                raise ValueError(f"--unlabelled: {need} learn from labels; leave them out")
+            if not (args.real or suite):
+                raise ValueError("--unlabelled applies to --real and --real-suite")
         result = Result()
         out.mkdir(parents=True, exist_ok=True)
         if suite:  # one job list for all the folders

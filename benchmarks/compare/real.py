@@ -141,6 +141,7 @@ def _fold_key(args, folder: Path, entry, k, test_names, eff_dt, stitched) -> str
             "code": segmenter_code_id(entry.cls),
             # only where it is not the default, so earlier logs stay valid
             **({"nan": list(nan_of(args))} if nan_of(args) != ("raise", None) else {}),
+            **({"unlabelled": True} if getattr(args, "unlabelled", False) else {}),
         },
         sort_keys=True,
         default=str,
@@ -194,6 +195,7 @@ class FoldJob:
     want_proba: bool  # compute predict_proba for the report's traces
     show_tracebacks: bool = False
     nan: tuple = ("raise", None)  # the missing-samples policy of the folder (probseg.gaps)
+    unlabelled: bool = False  # fit without the training recordings' boundaries and labels
 
 
 def fold_job(job: FoldJob) -> dict:
@@ -219,7 +221,8 @@ def fold_job(job: FoldJob) -> dict:
         # from a library of their segments (probseg.simreal)
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            model.fit_recordings(train, dt=job.eff_dt, n_stitched=job.stitched_n)
+            kw = {"unlabelled": True} if job.unlabelled else {}
+            model.fit_recordings(train, dt=job.eff_dt, n_stitched=job.stitched_n, **kw)
         for w in caught:  # short segments and rare labels, once each
             note = f"{job.name} fold {k}: {w.message}"
             if note not in notes:
@@ -422,6 +425,7 @@ def _plan_folder(args, path, entries, done) -> _FolderPlan:
                     want_proba,
                     fitting.SHOW_TRACEBACKS,
                     nan_of(args),
+                    bool(getattr(args, "unlabelled", False)),
                 )
                 plan.pending.append((key, job))
             per_seed.append(keys)

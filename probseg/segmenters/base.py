@@ -433,7 +433,9 @@ class Segmenter(abc.ABC):
     #: name (the classic detectors: ``--param fit_rate=data``) overrides it.
     fit_rate: ClassVar[str | float] = "movement"
 
-    def fit_recordings(self, recordings, indices=None, dt=None, n_stitched=None) -> Segmenter:
+    def fit_recordings(
+        self, recordings, indices=None, dt=None, n_stitched=None, unlabelled: bool = False
+    ) -> Segmenter:
         """Fit on labelled recordings (a cross-validation fold's training side).
 
         The default fits on the recordings themselves (their data, boundaries
@@ -458,12 +460,23 @@ class Segmenter(abc.ABC):
             Sampling period to assume when the recordings have none.
         n_stitched : int, optional
             Tasks to stitch (``trains_on_stitched`` classes only).
+        unlabelled : bool
+            Fit without the recordings' boundaries and labels (nor their
+            median segment for the fit rate): the unsupervised protocol, in
+            which a detector that tunes itself on labels keeps its default
+            settings. Classes that learn from labels only (``supervised``,
+            ``trains_on_stitched``) refuse it.
         """
         idx = range(len(recordings)) if indices is None else [int(i) for i in indices]
         recs = [recordings.recordings[i] for i in idx]
         if not recs:
             raise ValueError("fit_recordings needs at least one training recording")
         dt_use = recordings.dt if recordings.dt is not None else dt
+        if unlabelled and (self.supervised or getattr(self, "trains_on_stitched", False)):
+            raise ValueError(
+                f"{type(self).__name__} learns from labelled segments; it cannot be fitted "
+                "with unlabelled=True"
+            )
         if getattr(self, "trains_on_stitched", False):
             from ..simreal import stitch_like
 
@@ -476,13 +489,15 @@ class Segmenter(abc.ABC):
                 position_columns=self.position_columns,
             )
             return self.fit(gen.X, gen.boundaries, gen.labels, dt=dt_use)
-        target = self._fit_rate_dt(recordings, list(idx))
+        target = self._fit_rate_dt(recordings, list(idx), use_boundaries=not unlabelled)
         if target is not None:
             from ..recording_set import Recording, RecordingSet, resample_recordings
 
             src = [Recording(r.name, r.data, r.segments, recordings.dt_of(r)) for r in recs]
             recs = resample_recordings(RecordingSet(src, target)).recordings
             dt_use = target
+        if unlabelled:
+            return self.fit([r.data for r in recs], dt=dt_use)
         return self.fit(
             [r.data for r in recs],
             [r.boundaries for r in recs],
@@ -490,7 +505,7 @@ class Segmenter(abc.ABC):
             dt=dt_use,
         )
 
-    def _fit_rate_dt(self, recordings, idx) -> float | None:
+    def _fit_rate_dt(self, recordings, idx, use_boundaries: bool = True) -> float | None:
         """The period :meth:`fit_recordings` resamples recordings ``idx`` to, or None."""
         rate = getattr(self, "fit_rate", "movement")
         number = not isinstance(rate, bool | str) and isinstance(rate, int | float)
@@ -507,7 +522,8 @@ class Segmenter(abc.ABC):
         from ..signal import movement_dt
 
         recs = resample_recordings(recordings, idx).recordings  # all at dt
-        est = movement_dt([r.data for r in recs], dt, [r.boundaries for r in recs])
+        bounds = [r.boundaries for r in recs] if use_boundaries else None
+        est = movement_dt([r.data for r in recs], dt, bounds)
         k = int(np.floor(est / dt + 1e-9))
         return k * dt if k >= 2 else None
 

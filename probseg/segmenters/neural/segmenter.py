@@ -477,8 +477,10 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
         self.calibrated_on_ = "validation split of the training data"
 
     # ------------------------------------------------- recordings pipeline
-    def fit_recordings(self, recordings, indices=None, dt=None, n_stitched=None) -> NeuralSegmenter:
-        """Train on StitchMP tasks that follow some labelled recordings.
+    def fit_recordings(
+        self, recordings, indices=None, dt=None, n_stitched=None, unlabelled=False
+    ) -> NeuralSegmenter:
+        """Train on StitchMP tasks that follow some labelled recordings (``unlabelled``: refused).
 
         The paper's protocol, with the options of ``transfer`` (see
         :mod:`probseg.simreal`): a library from the labelled segments of
@@ -511,6 +513,11 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
         -------
         self
         """
+        if unlabelled:
+            raise ValueError(
+                f"{type(self).__name__} learns from labelled segments; it cannot be fitted "
+                "with unlabelled=True"
+            )
         return train_on_recordings(self, recordings, indices, dt, n_stitched)
 
     def calibrate(self, X, boundaries, dt=None) -> NeuralSegmenter:

@@ -77,14 +77,18 @@ class ZeroShotSegmenter(NeuralSegmenter):
             if k.endswith("_") and not k.startswith("_"):
                 setattr(self, k, v)
 
-    def fit_recordings(self, recordings, indices=None, dt=None, n_stitched=None):
-        """As :meth:`fit` on the recordings at ``indices``: nothing is learned from them."""
+    def fit_recordings(self, recordings, indices=None, dt=None, n_stitched=None, unlabelled=False):
+        """As :meth:`fit` on the recordings at ``indices``: nothing is learned from them.
+
+        ``unlabelled=True`` leaves their boundaries out of the call too.
+        """
         idx = list(range(len(recordings))) if indices is None else [int(i) for i in indices]
         if not idx:
             raise ValueError("fit_recordings needs at least one training recording")
         recs = [recordings.recordings[i] for i in idx]
         dt_use = recordings.dt if recordings.dt is not None else dt
-        return self.fit([r.data for r in recs], [r.boundaries for r in recs], dt=dt_use)
+        bounds = None if unlabelled else [r.boundaries for r in recs]
+        return self.fit([r.data for r in recs], bounds, dt=dt_use)
 
     def predict_labels(self, X, dt=None):
         """Not available: the pretrained network has no label head."""
