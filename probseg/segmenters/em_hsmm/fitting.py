@@ -54,8 +54,7 @@ def run_one(job) -> dict:
 
         with threadpool_limits(1):
             return run_one((cls, params, X, {**ctx, "threads": False}, b))
-    seg = cls(**params)
-    seg.smooth_, seg.spacing_ = ctx["smooth"], ctx["spacing"]
+    seg = _segmenter(cls, params, ctx)
     min_dur, user_max, n_obs = ctx["min_dur"], ctx["max_dur"], ctx["n_obs"]
     d = X[0].shape[1]
     priors = _priors(seg, ctx["var"], b)
@@ -160,8 +159,7 @@ def refine_all(job, out: dict) -> dict:
     (``"all trajectories"``).
     """
     cls, params, X, ctx, b = job
-    seg = cls(**params)
-    seg.smooth_, seg.spacing_ = ctx["smooth"], ctx["spacing"]
+    seg = _segmenter(cls, params, ctx)
     priors = _priors(seg, ctx["var"], b)
     lattice = seg._lattice(X, ctx["min_dur"], min(ctx["max_dur"], out["max_duration"]), ctx["cuts"])
     stats = SegmentStats(X, lattice, b, None)
@@ -172,6 +170,13 @@ def refine_all(job, out: dict) -> dict:
     log = list(out["log"])
     log.append({**search._record("all trajectories", res, score, True), "restart": -1})
     return _result(res, score, lattice, b, log)
+
+
+def _segmenter(cls, params: dict, ctx: dict):
+    """A segmenter of the job's settings with the fit's candidate smoothing and spacing."""
+    seg = cls(**params)
+    seg.smooth_, seg.spacing_ = ctx["smooth"], ctx["spacing"]
+    return seg
 
 
 def _priors(seg, var, b: int) -> em.Priors:
@@ -212,8 +217,7 @@ def transfer(job, out: dict) -> dict:
     result is ranked by its BIC on those trajectories like a searched one.
     """
     cls, params, X, ctx, b = job
-    seg = cls(**params)
-    seg.smooth_, seg.spacing_ = ctx["smooth"], ctx["spacing"]
+    seg = _segmenter(cls, params, ctx)
     priors = _priors(seg, ctx["var"], b)
     sub = out["sub"]
     Xs = X if sub is None else [X[i] for i in sub]
