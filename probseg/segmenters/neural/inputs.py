@@ -161,22 +161,47 @@ def periodicity(v: np.ndarray, window: int, lags: tuple[int, int], stride: int =
     cols = [np.ascontiguousarray(v[:, j]) for j in range(v.shape[1])]
     ce = np.concatenate([[0.0], np.cumsum((v * v).sum(axis=1))])
     half_w = window // 2
+    regular = int(stride) == 1
+
+    def at(a, off):
+        """``a[clip(grid + off, 0, len(a) - 1)]``, by slices on the unit grid."""
+        if not regular:
+            return a[np.clip(grid + off, 0, len(a) - 1)]
+        out = np.empty(t)
+        i0 = min(max(-off, 0), t)
+        i1 = min(max(len(a) - off, i0), t)
+        out[:i0] = a[0]
+        out[i0:i1] = a[i0 + off : i1 + off]
+        out[i1:] = a[-1]
+        return out
 
     def corr(lag):
         n = t - lag
         prod = cols[0][:n] * cols[0][lag:]
         for c in cols[1:]:
             prod += c[:n] * c[lag:]
-        cp = np.concatenate([[0.0], np.cumsum(prod)])
-        # pairs (tau, tau + lag) with midpoint tau + lag / 2 in [t - w/2, t + w/2]
-        stop = np.clip(grid + half_w - lag // 2 + 1, 0, n)
-        start = np.clip(grid - half_w - lag // 2, 0, n)
-        num = cp[stop] - cp[start]
-        den = np.sqrt(
-            np.maximum((ce[stop] - ce[start]) * (ce[stop + lag] - ce[start + lag]), 1e-300)
-        )
-        r = np.where(stop - start > 0, num / den, 0.0)
-        return np.where(den > 1e-150, r, 0.0)
+        cp = np.empty(n + 1)
+        cp[0] = 0.0
+        np.cumsum(prod, out=cp[1:])
+        # pairs (tau, tau + lag) with midpoint tau + lag / 2 in [t - w/2, t + w/2]:
+        # tau from clip(g - b, 0, n) to clip(g + a, 0, n), a + b = 2 half_w + 1 > 0
+        a, b = half_w - lag // 2 + 1, half_w + lag // 2
+        r = at(cp, a)
+        r -= at(cp, -b)
+        e0, e1 = ce[: n + 1], ce[lag:]
+        den = at(e0, a)
+        den -= at(e0, -b)
+        den *= at(e1, a) - at(e1, -b)
+        np.sqrt(np.maximum(den, 1e-300, out=den), out=den)
+        r /= den
+        # the window holds at least one pair where -a < g < n + b
+        if regular:
+            r[: max(0, min(t, 1 - a))] = 0.0
+            r[max(0, n + b) :] = 0.0
+        else:
+            r[(grid <= -a) | (grid >= n + b)] = 0.0
+        r[~(den > 1e-150)] = 0.0
+        return r
 
     cache: dict[int, np.ndarray] = {}
     best = np.full(len(grid), -np.inf)
@@ -186,10 +211,11 @@ def periodicity(v: np.ndarray, window: int, lags: tuple[int, int], stride: int =
         for q in (lag, half):
             if q not in cache:
                 cache[q] = corr(q)
-        score = np.minimum(cache[lag], -cache[half])
+        score = np.negative(cache[half])
+        np.minimum(cache[lag], score, out=score)
         better = score > best
-        best = np.where(better, score, best)
-        arg = np.where(better, lag, arg)
+        np.copyto(best, score, where=better)
+        np.copyto(arg, lag, where=better)
     found = np.isfinite(best)
     best = np.where(found, best, 0.0)
     arg = np.where(found, arg / hi, 0.0)
