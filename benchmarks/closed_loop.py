@@ -25,7 +25,10 @@ Rows per regime, F at ±0.1 s (and ±0.5 s) on the test tasks, micro-averaged:
   tasks (the paper's route, which uses the labels), for reference.
 
 ``K`` is the number of learned primitives (truth: 14). Times are wall-clock
-seconds on this machine with one BLAS / torch thread.
+seconds on this machine with one BLAS / torch thread; the ``closed_loop`` row's
+is the whole chain (:class:`probseg.segmenters.closed_loop.ClosedLoopSegmenter`:
+EM, library, stitching, detector), so the ``em_hsmm`` row, the same EM fit,
+has none of its own.
 
 Usage::
 
@@ -64,13 +67,12 @@ TINY_NEURAL = {"epochs": 2, "width": 8, "depth": 2}
 def run_regime(regime: str, n_train: int, n_test: int, n_stitched: int, seed: int, tiny=False):
     """The rows of one regime (see the module docstring)."""
     from benchmarks.compare.data import generated_set
-    from probseg.data import SegmentationDataset
     from probseg.library import load_library
     from probseg.metrics import f_score
     from probseg.segmenters.base import get_segmenter
-    from probseg.segmenters.em_hsmm import EMHSMMSegmenter
+    from probseg.segmenters.closed_loop import ClosedLoopSegmenter
     from probseg.segmenters.neural import NeuralSegmenter
-    from probseg.stitch import StitchConfig, stitch
+    from probseg.stitch import StitchConfig
 
     def loader():
         return load_library("sandwich")
@@ -95,32 +97,27 @@ def run_regime(regime: str, n_train: int, n_test: int, n_stitched: int, seed: in
         }
 
     rows = []
+    neural_kw = dict(TINY_NEURAL if tiny else {})
+    loop = ClosedLoopSegmenter(
+        em=dict(TINY_EM) if tiny else None,
+        detector=neural_kw or None,
+        n_stitched=n_stitched,
+        library_demos=10,
+        seed=seed,
+    )
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # non-convergence of tiny settings
         t0 = time.perf_counter()
-        em = EMHSMMSegmenter(seed=seed, **(TINY_EM if tiny else {})).fit(Xtr, dt=train.dt)
-        t_em = time.perf_counter() - t0
-    k = int(em.n_primitives_)
-    rows.append(score(em, t_em, method="em_hsmm", K=k))
-    t0 = time.perf_counter()
-    lib = em.to_library(n_demos=10, seed=seed)
-    half = max(1, n_stitched // 2)
-    parts = [
-        stitch(lib, half, seed=1000 + 2 * seed + i, config=StitchConfig(regime=r))
-        for i, r in enumerate(("rest", "blend"))
-    ]
-    stitched = SegmentationDataset.concatenate(parts)
-    t_stitch = time.perf_counter() - t0
-    neural_kw = dict(TINY_NEURAL if tiny else {}, seed=seed)
-    t0 = time.perf_counter()
-    loop = NeuralSegmenter(**neural_kw).fit(stitched)
-    t_loop = time.perf_counter() - t0
-    rows.append(score(loop, t_em + t_stitch + t_loop, method="closed_loop", K=k, stitch_s=t_stitch))
+        loop.fit(Xtr, dt=train.dt)
+        t_loop = time.perf_counter() - t0
+    k = int(loop.n_primitives_)
+    rows.append(score(loop.em_segmenter, float("nan"), method="em_hsmm", K=k))
+    rows.append(score(loop, t_loop, method="closed_loop", K=k))
     t0 = time.perf_counter()
     zvc = get_segmenter("zvc").fit(Xtr, dt=train.dt)
     rows.append(score(zvc, time.perf_counter() - t0, method="zvc"))
     t0 = time.perf_counter()
-    sup = NeuralSegmenter(**neural_kw).fit(train)
+    sup = NeuralSegmenter(**neural_kw, seed=seed).fit(train)
     rows.append(score(sup, time.perf_counter() - t0, method="neural_supervised"))
     return rows
 

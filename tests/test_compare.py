@@ -323,6 +323,9 @@ def test_default_segmenters_leave_out_slow_ones(monkeypatch):
     assert {"uniform", "zvc"} <= set(names)
     for n in names:
         assert not getattr(base.segmenter_class(n), "slow", False)
+    # a composite (it fits others inside) runs when named only
+    assert "closed_loop" not in names and "em_hsmm" in names
+    assert compare.resolve_segmenters("closed_loop") == ["closed_loop"]
     assert compare.resolve_segmenters("ruptures,zvc") == ["kernelcpd", "pelt", "zvc"]
     assert compare.resolve_segmenters("zvc,zvc") == ["zvc"]
 

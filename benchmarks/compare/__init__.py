@@ -19,7 +19,9 @@ What it does
    ``--param``), fitted on the training set of a regime and timed with
    ``time.perf_counter``. The default set is every registered segmenter that
    can be imported and does not declare ``slow = True`` (ClaSP does: it runs
-   when named).
+   when named) or ``composite = True`` (``closed_loop`` does: it fits the EM
+   learner and a neural detector inside, so its row repeats their cost; it
+   runs when named).
 3. **Scores.** The test sets are predicted (timed, per trajectory) and scored
    with :mod:`probseg.metrics`: micro-averaged precision, recall and
    neighbourhood F at the headline margin ``--margin`` (0.1 s, the headline

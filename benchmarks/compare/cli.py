@@ -64,7 +64,8 @@ def build_parser(description: str | None = None) -> argparse.ArgumentParser:
         "--segmenters",
         default=None,
         help="comma-separated registered names, module:Class paths or groups "
-        "(default, all, ruptures); default: every importable segmenter that is not slow",
+        "(default, all, ruptures); default: every importable segmenter that is not slow "
+        "or composite",
     )
     ap.add_argument(
         "--param",

@@ -31,7 +31,7 @@ class Entry:
 
 
 def default_segmenters() -> list[str]:
-    """Registered segmenters that can be imported and are not ``slow``."""
+    """Registered segmenters that can be imported, are not ``slow`` and not ``composite``."""
     from probseg.segmenters.base import available_segmenters, segmenter_class
 
     out = []
@@ -41,7 +41,7 @@ def default_segmenters() -> list[str]:
         except KeyError as exc:
             warnings.warn(f"segmenter {name!r} left out of the default set: {exc}", stacklevel=2)
             continue
-        if not getattr(cls, "slow", False):
+        if not getattr(cls, "slow", False) and not getattr(cls, "composite", False):
             out.append(name)
     return out
 

@@ -1,0 +1,228 @@
+"""The closed loop: unlabelled demonstrations to a primitive library to a boundary detector.
+
+:class:`ClosedLoopSegmenter` chains the two methods this toolkit compares
+without using a single label:
+
+1. an :class:`~probseg.segmenters.em_hsmm.EMHSMMSegmenter` learns a library
+   of primitives from the unlabelled training trajectories;
+2. :meth:`~probseg.segmenters.em_hsmm.EMHSMMSegmenter.to_library` turns it
+   into a :class:`~probseg.library.PrimitiveLibrary` at the data's rate;
+3. StitchMP (:func:`probseg.stitch.stitch`, the paper's Algorithm 1) samples
+   ``n_stitched`` labelled tasks from that library, half of them meeting at
+   rest and half blended (the regime of a user's demonstrations is not known
+   in advance);
+4. a :class:`~probseg.segmenters.neural.NeuralSegmenter` is trained on those
+   tasks; it segments new trajectories.
+
+The labels of the stitched tasks are the learned primitives' names
+(``p0``, ``p1``, ...), so ``predict_labels`` names learned primitives.
+``fit`` ignores any boundaries or labels it is given, and
+:meth:`fit_recordings` never reads the recordings' labels, not even for the
+fit rate: the fitted model is the same with ``unlabelled`` true or false.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+from .base import Segmenter
+
+__all__ = ["ClosedLoopSegmenter"]
+
+#: prefix of the detector's saved arrays inside a closed-loop model file
+_DETECTOR = "detector/"
+
+
+class ClosedLoopSegmenter(Segmenter):
+    """EM/HSMM library -> StitchMP tasks -> neural detector, with no label used.
+
+    Parameters
+    ----------
+    em : dict, optional
+        Settings of the :class:`~probseg.segmenters.em_hsmm.EMHSMMSegmenter`
+        (default: its defaults, with this ``seed``).
+    detector : dict, optional
+        Settings of the :class:`~probseg.segmenters.neural.NeuralSegmenter`
+        (default: its defaults, with this ``seed`` and ``threads``).
+    n_stitched : int
+        Tasks stitched from the learned library (half ``rest``, half ``blend``).
+    library_demos : int
+        Demonstrations sampled per learned primitive for the library (>= 2).
+    seed : int
+        Seed of every stage.
+    threads : int or None
+        torch threads of the detector (None: leave torch's setting).
+
+    Attributes
+    ----------
+    n_primitives_ : int
+        Primitives the EM stage learned.
+    em_segmenter : EMHSMMSegmenter or None
+        The fitted EM stage (kept in memory after a fit, not saved).
+    detector_ : NeuralSegmenter
+        The trained detector (saved).
+    """
+
+    supervised = False
+    has_proba = True
+    has_labels = True
+    #: the detector needs 8 steps at its rate
+    min_length = 8
+    #: it fits other registered segmenters inside (benchmark sets leave it out
+    #: unless it is named)
+    composite = True
+
+    def __init__(
+        self,
+        em: dict | None = None,
+        detector: dict | None = None,
+        n_stitched: int = 400,
+        library_demos: int = 10,
+        seed: int = 0,
+        threads: int | None = None,
+    ) -> None:
+        self.em = em
+        self.detector = detector
+        self.n_stitched = n_stitched
+        self.library_demos = library_demos
+        self.seed = seed
+        self.threads = threads
+        self.em_segmenter = None
+
+    @classmethod
+    def _get_test_params(cls) -> dict:
+        """Tiny settings of both stages (the contract tests)."""
+        from .em_hsmm import EMHSMMSegmenter
+        from .neural import NeuralSegmenter
+
+        return {
+            "em": EMHSMMSegmenter._get_test_params(),
+            "detector": NeuralSegmenter._get_test_params(),
+            "n_stitched": 16,
+            "library_demos": 4,
+            "threads": 1,
+        }
+
+    @classmethod
+    def _get_recovery_params(cls) -> dict:
+        """Enough of both stages to recover the contract's easy sample."""
+        from .em_hsmm import EMHSMMSegmenter
+        from .neural import NeuralSegmenter
+
+        return {
+            "em": EMHSMMSegmenter._get_recovery_params(),
+            "detector": NeuralSegmenter._get_recovery_params(),
+            "n_stitched": 80,
+            "library_demos": 6,
+            "threads": 1,
+        }
+
+    # ---------------------------------------------------------------- fit
+    def _check_settings(self) -> None:
+        for name in ("em", "detector"):
+            v = getattr(self, name)
+            if v is not None and not isinstance(v, dict):
+                raise ValueError(f"{name} must be a dict of settings or None; got {v!r}")
+            if v is not None and "seed" in v:
+                raise ValueError(f"{name}: give the seed as ClosedLoopSegmenter(seed=...)")
+        if int(self.n_stitched) != self.n_stitched or self.n_stitched < 4:
+            raise ValueError(f"n_stitched must be an integer >= 4; got {self.n_stitched}")
+        if int(self.library_demos) != self.library_demos or self.library_demos < 2:
+            raise ValueError(f"library_demos must be an integer >= 2; got {self.library_demos}")
+
+    def _stages(self):
+        from .em_hsmm import EMHSMMSegmenter
+        from .neural import NeuralSegmenter
+
+        em = EMHSMMSegmenter(**dict(self.em or {}, seed=int(self.seed)))
+        det_settings = dict(self.detector or {}, seed=int(self.seed))
+        det_settings.setdefault("threads", self.threads)
+        return em, NeuralSegmenter(**det_settings)
+
+    def _fit(self, X, boundaries, labels, dt) -> None:
+        """EM on ``X`` (boundaries and labels are not read), library, stitching, detector."""
+        from ..data import SegmentationDataset
+        from ..stitch import StitchConfig, stitch
+
+        self._check_settings()
+        em, det = self._stages()
+        em.fit(X, dt=dt)
+        lib = em.to_library(n_demos=int(self.library_demos), seed=int(self.seed))
+        half = int(self.n_stitched) // 2
+        parts = []
+        for i, (regime, n) in enumerate((("rest", half), ("blend", int(self.n_stitched) - half))):
+            cfg = StitchConfig(regime=regime)  # at the library's rate: the data's
+            parts.append(stitch(lib, n, seed=1000 + 2 * int(self.seed) + i, config=cfg))
+        tasks = SegmentationDataset.concatenate(parts)
+        det.fit(tasks)
+        self.em_segmenter = em
+        self.detector_ = det
+        self.n_primitives_ = int(em.n_primitives_)
+        self.stitched_dt_ = None if tasks.dt is None else float(tasks.dt)
+
+    def fit_recordings(self, recordings, indices=None, dt=None, n_stitched=None, unlabelled=False):
+        """Fit on the recordings at ``indices`` without their boundaries or labels.
+
+        The recordings are brought to the movement's rate as for any
+        unsupervised segmenter (estimated without the labels), then fitted
+        as by :meth:`fit`. ``unlabelled`` changes nothing (no label is ever
+        read); ``n_stitched`` overrides the setting of that name.
+        """
+        if n_stitched is not None:
+            self.n_stitched = int(n_stitched)
+        return super().fit_recordings(recordings, indices, dt, unlabelled=True)
+
+    # ------------------------------------------------------------ predict
+    def _check_detector(self):
+        det = getattr(self, "detector_", None)
+        if det is None:
+            raise ValueError("this ClosedLoopSegmenter holds no trained detector")
+        return det
+
+    def _predict(self, X, dt):
+        return self._check_detector().predict(X, dt=dt)
+
+    def _predict_proba(self, X, dt):
+        return self._check_detector().predict_proba(X, dt=dt)
+
+    def _predict_labels(self, X, dt):
+        return self._check_detector().predict_labels(X, dt=dt)
+
+    # -------------------------------------------------------- persistence
+    def _get_state(self):
+        """The detector's state (nested) and the closed loop's own figures."""
+        det = self._check_detector()
+        djs, darr = det._get_state()
+        js = {
+            "n_dofs_": int(self.n_dofs_),
+            "dt_": self.dt_,
+            "n_primitives_": int(self.n_primitives_),
+            "stitched_dt_": self.stitched_dt_,
+            "detector": {"params": det.get_params(), "state": djs},
+        }
+        json.dumps(js)  # a clear error here rather than a half-written file
+        return js, {_DETECTOR + k: v for k, v in darr.items()}
+
+    def _set_state(self, js, arrays):
+        from .neural import NeuralSegmenter
+
+        js = dict(js)
+        try:
+            spec = js.pop("detector")
+            det = NeuralSegmenter(**spec["params"])
+            det._set_state(
+                spec["state"],
+                {k[len(_DETECTOR) :]: v for k, v in arrays.items() if k.startswith(_DETECTOR)},
+            )
+        except (KeyError, TypeError) as exc:
+            raise ValueError(f"saved ClosedLoopSegmenter lacks its detector ({exc})") from None
+        for k, v in js.items():
+            setattr(self, k, v)
+        self.detector_ = det
+        self.em_segmenter = None
+        if not isinstance(self.n_dofs_, int) or self.n_dofs_ < 1:
+            raise ValueError(f"saved ClosedLoopSegmenter has n_dofs_={self.n_dofs_!r}")
+        if self.dt_ is not None:
+            self.dt_ = float(np.float64(self.dt_))

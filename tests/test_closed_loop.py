@@ -1,0 +1,95 @@
+"""The closed-loop segmenter: EM library -> stitched tasks -> neural detector, no label used."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from probseg.segmenters.base import Segmenter, get_segmenter
+from probseg.segmenters.closed_loop import ClosedLoopSegmenter
+from probseg.stitch import StitchConfig, stitch
+
+
+@pytest.fixture(scope="module")
+def tasks(toy_library):
+    return stitch(toy_library, 12, seed=3, config=StitchConfig(regime="rest"))
+
+
+def _fitted(tasks, **fit):
+    seg = ClosedLoopSegmenter(**ClosedLoopSegmenter._get_test_params())
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the tiny EM does not converge
+        return seg.fit(tasks.trajectories("cartesian"), dt=tasks.dt, **fit)
+
+
+def test_no_label_is_used(tasks):
+    X = tasks.trajectories("cartesian")
+    plain = _fitted(tasks)
+    told = _fitted(tasks, boundaries=tasks.boundaries, labels=tasks.labels)
+    for a, b in zip(plain.predict(X, dt=tasks.dt), told.predict(X, dt=tasks.dt), strict=True):
+        np.testing.assert_array_equal(a, b)
+    pa = plain.predict_proba(X[:2], dt=tasks.dt)
+    pb = told.predict_proba(X[:2], dt=tasks.dt)
+    for a, b in zip(pa, pb, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_stages_and_labels_are_the_learned_primitives(tasks):
+    seg = _fitted(tasks)
+    em = seg.em_segmenter
+    assert seg.n_primitives_ == em.n_primitives_
+    assert seg.detector_.dt_ == pytest.approx(tasks.dt)
+    # the detector was trained on tasks of the learned library: its classes are its primitives
+    assert set(seg.detector_.classes_) <= set(em.promps())
+    labels = seg.predict_labels(tasks.trajectories("cartesian")[:3], dt=tasks.dt)
+    assert all(set(lab) <= set(em.promps()) for lab in labels)
+
+
+def test_save_keeps_the_detector_and_drops_the_em_stage(tasks, tmp_path):
+    seg = _fitted(tasks)
+    path = tmp_path / "loop.npz"
+    seg.save(path)
+    back = Segmenter.load(path)
+    assert isinstance(back, ClosedLoopSegmenter) and back.em_segmenter is None
+    assert back.n_primitives_ == seg.n_primitives_
+    X = tasks.trajectories("cartesian")[:4]
+    for a, b in zip(seg.predict(X, dt=tasks.dt), back.predict(X, dt=tasks.dt), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_fit_recordings_reads_no_label(recset):
+    kw = ClosedLoopSegmenter._get_test_params()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        a = ClosedLoopSegmenter(**kw).fit_recordings(recset, [0, 1, 2])
+        b = ClosedLoopSegmenter(**kw).fit_recordings(recset, [0, 1, 2], unlabelled=True)
+    x = recset.recordings[3].data
+    np.testing.assert_array_equal(a.predict([x], dt=recset.dt)[0], b.predict([x], dt=recset.dt)[0])
+    assert a.dt_ == b.dt_
+
+
+@pytest.mark.parametrize(
+    "bad, match",
+    [
+        ({"em": [1, 2]}, "em must be a dict"),
+        ({"detector": {"seed": 3}}, "give the seed"),
+        ({"n_stitched": 2}, "n_stitched"),
+        ({"library_demos": 1}, "library_demos"),
+    ],
+)
+def test_bad_settings_are_named(tasks, bad, match):
+    seg = ClosedLoopSegmenter(**dict(ClosedLoopSegmenter._get_test_params(), **bad))
+    with pytest.raises(ValueError, match=match):
+        seg.fit(tasks.trajectories("cartesian"), dt=tasks.dt)
+
+
+def test_registered_and_a_file_without_its_detector_is_refused(tasks, tmp_path):
+    assert isinstance(get_segmenter("closed_loop"), ClosedLoopSegmenter)
+    seg = _fitted(tasks)
+    js, arrays = seg._get_state()
+    js = dict(js)
+    del js["detector"]
+    with pytest.raises(ValueError, match="lacks its detector"):
+        ClosedLoopSegmenter()._set_state(js, arrays)
