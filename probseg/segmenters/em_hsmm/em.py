@@ -263,6 +263,57 @@ def m_step(acc: Accumulator, first, xi, old: HSMMParams, priors: Priors) -> HSMM
         return HSMMParams(mu, sigma, noise, np.log(pi), np.log(a), dm, ds)
 
 
+#: the step factor of an accepted over-relaxed step grows by this factor (see run_em)
+OVERRELAX_GROWTH = 2.0
+#: and is capped here
+OVERRELAX_MAX = 32.0
+
+
+def _relaxed(old: HSMMParams, new: HSMMParams, eta: float, priors: Priors) -> HSMMParams | None:
+    """The over-relaxed step ``old + eta (new - old)``, in coordinates that keep the support.
+
+    Means and log-duration means move linearly; covariances through their
+    Cholesky factors (so they stay positive semi-definite); noise variances
+    and duration standard deviations in log space, then floored as the M-step
+    floors them; first and transition probabilities in log space, then
+    renormalised (a zero probability stays zero). None where the result is
+    not a valid parameter set (a singular covariance, non-finite values).
+    """
+    with np.errstate(all="ignore"):
+        l0, l1 = old.chol(), new.chol()
+        lc = l0 + eta * (l1 - l0)
+        sigma = lc @ lc.transpose(0, 2, 1)
+
+        def logmove(a, b):
+            out = a + eta * (b - a)
+            return np.where(np.isfinite(a) & np.isfinite(b), out, b)
+
+        def lognorm(m):
+            top = np.max(m, axis=-1, keepdims=True)
+            return m - top - np.log(np.sum(np.exp(m - top), axis=-1, keepdims=True))
+
+        out = HSMMParams(
+            mu=old.mu + eta * (new.mu - old.mu),
+            sigma=0.5 * (sigma + sigma.transpose(0, 2, 1)),
+            noise=np.maximum(
+                np.exp(logmove(np.log(old.noise), np.log(new.noise))), priors.noise_floor
+            ),
+            log_pi=lognorm(logmove(old.log_pi, new.log_pi)),
+            log_a=lognorm(logmove(old.log_a, new.log_a)),
+            dur_mean=old.dur_mean + eta * (new.dur_mean - old.dur_mean),
+            dur_std=np.maximum(
+                np.exp(logmove(np.log(old.dur_std), np.log(new.dur_std))), priors.dur_std_floor
+            ),
+        )
+    if not out.is_finite():
+        return None
+    try:
+        out.chol()
+    except np.linalg.LinAlgError:
+        return None
+    return out
+
+
 def run_em(
     stats: SegmentStats,
     lattice: Lattice,
@@ -272,6 +323,7 @@ def run_em(
     tol: float,
     n_obs: int,
     prune_below: float | None = None,
+    accelerate: bool = False,
 ) -> EMResult:
     """EM with a convergence monitor.
 
@@ -281,12 +333,22 @@ def run_em(
     M-step (the number of primitives then changes, and so does the objective:
     the history restarts after each removal and only runs at a fixed number of
     primitives are monotone).
+
+    With ``accelerate``, each iteration tries the over-relaxed step
+    ``theta + eta (M(theta) - theta)`` (:func:`_relaxed`; adaptive
+    over-relaxed bound optimisation after Salakhutdinov and Roweis 2003):
+    it is kept when its objective exceeds that of ``theta``, and ``eta`` then
+    grows (``OVERRELAX_GROWTH``, at most ``OVERRELAX_MAX``); otherwise the
+    plain EM step ``M(theta)`` is taken and ``eta`` starts again at 1. The
+    objective still never decreases; a refused step costs one more E-step.
     """
     hist: list[float] = []
     converged = False
     n_done = 0
+    eta = 1.0
+    current = e_step(stats, lattice, params)
     while True:
-        log_z, acc, first, xi, gamma = e_step(stats, lattice, params)
+        log_z, acc, first, xi, gamma = current
         ll = float(log_z.sum())
         hist.append(ll + log_prior(params, priors))
         if len(hist) > 1 and hist[-1] - hist[-2] < tol * n_obs:
@@ -303,7 +365,25 @@ def run_em(
             if 0 < len(alive) < new.n_primitives:
                 new = new.subset(alive)
                 hist = []
+                eta = 1.0
+        if accelerate and eta > 1.0 and new.n_primitives == params.n_primitives:
+            cand = _relaxed(params, new, eta, priors)
+            if cand is not None:
+                try:
+                    trial = e_step(stats, lattice, cand)
+                except FloatingPointError:
+                    trial = None
+                if trial is not None and (
+                    float(trial[0].sum()) + log_prior(cand, priors) > hist[-1]
+                ):
+                    params, current = cand, trial
+                    eta = min(eta * OVERRELAX_GROWTH, OVERRELAX_MAX)
+                    continue
+            eta = 1.0
+        elif accelerate:
+            eta = OVERRELAX_GROWTH
         params = new
+        current = e_step(stats, lattice, params)
     return EMResult(params, hist, ll, converged, acc, gamma)
 
 

@@ -83,7 +83,12 @@ def run_one(job) -> dict:
     rngs = [np.random.default_rng([int(seg.seed), r, b]) for r in range(int(seg.n_restarts))]
     log: list[dict] = []
     if ctx["labelled"] is not None:
-        cfg = {"n_iter": int(seg.n_iter), "tol": float(seg.tol), "n_obs": n_obs}
+        cfg = {
+            "n_iter": int(seg.n_iter),
+            "tol": float(seg.tol),
+            "n_obs": n_obs,
+            "accelerate": bool(seg.accelerate),
+        }
         res, score, lattice, rec = supervision.refine_from_labels(
             X, lattice, stats, priors, ctx["labelled"], cfg, rebuilder(X, cuts, lattice)
         )
@@ -98,6 +103,7 @@ def run_one(job) -> dict:
             tol=float(seg.tol),
             max_moves=int(seg.max_moves),
             transitions=bool(seg.transitions),
+            accelerate=bool(seg.accelerate),
         )
         sub = _subsample(len(X), seg.search_trajectories, int(seg.seed))
         if sub is None:
@@ -141,7 +147,16 @@ def run_one(job) -> dict:
             )
             if not seg.transitions:
                 p0 = no_transitions(p0)
-            res = em.run_em(stats, lattice, p0, priors, int(seg.n_iter), float(seg.tol), n_obs)
+            res = em.run_em(
+                stats,
+                lattice,
+                p0,
+                priors,
+                int(seg.n_iter),
+                float(seg.tol),
+                n_obs,
+                accelerate=bool(seg.accelerate),
+            )
             score = search.bic(res, d, b, bool(seg.transitions))
             log.append({**search._record("fixed", res, score, accepted=False), "restart": r})
             if best is None or score > best[1]:
@@ -164,7 +179,14 @@ def refine_all(job, out: dict) -> dict:
     lattice = seg._lattice(X, ctx["min_dur"], min(ctx["max_dur"], out["max_duration"]), ctx["cuts"])
     stats = SegmentStats(X, lattice, b, None)
     res = em.run_em(
-        stats, lattice, out["params"], priors, int(seg.n_iter), float(seg.tol), ctx["n_obs"]
+        stats,
+        lattice,
+        out["params"],
+        priors,
+        int(seg.n_iter),
+        float(seg.tol),
+        ctx["n_obs"],
+        accelerate=bool(seg.accelerate),
     )
     score = search.bic(res, X[0].shape[1], b, bool(seg.transitions))
     log = list(out["log"])
@@ -242,7 +264,16 @@ def transfer(job, out: dict) -> dict:
         stats, lat, p0, priors, int(seg.n_iter), 10.0 * tol, n_obs, float(seg.min_count)
     )
     if sub is None:  # no refinement follows: the final run at the tolerance, fixed K
-        res = em.run_em(stats, lat, res.params, priors, int(seg.n_iter), tol, n_obs)
+        res = em.run_em(
+            stats,
+            lat,
+            res.params,
+            priors,
+            int(seg.n_iter),
+            tol,
+            n_obs,
+            accelerate=bool(seg.accelerate),
+        )
     score = search.bic(res, stats.n_dofs, b, bool(seg.transitions))
     rec = {**search._record(f"from n_basis={out['n_basis']}", res, score, True), "restart": -1}
     if sub is not None:

@@ -72,6 +72,8 @@ class SearchSettings:
     n_iter: int = 100
     move_iter: int = 6
     tol: float = 1e-5
+    #: over-relaxed steps in the final run (:func:`.em.run_em`); the search's runs take plain steps
+    accelerate: bool = False
     max_moves: int = 30
     prune_fraction: float = 0.2
     remove_fraction: float = 0.5
@@ -333,7 +335,9 @@ def select_model(
             if trials >= cfg.max_moves:
                 break
     tol = cfg.tol if final_tol is None else final_tol
-    final = em.run_em(stats, lattice, res.params, priors, cfg.n_iter, tol, n_obs)
+    final = em.run_em(
+        stats, lattice, res.params, priors, cfg.n_iter, tol, n_obs, accelerate=cfg.accelerate
+    )
     score = bic(final, d, b, cfg.transitions)
     log.append({**_record("final", final, score, accepted=True), "restart": best})
     return final, score, lattice, stats

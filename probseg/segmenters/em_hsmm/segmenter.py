@@ -97,6 +97,11 @@ class EMHSMMSegmenter(Segmenter):
         Cap on the EM iterations of one run (Pyro: rounds of 50 L-BFGS steps).
     tol : float
         Convergence: the objective grew by less than ``tol`` nats per sample.
+    accelerate : bool
+        Over-relaxed EM steps (``engine="closed_form"``) in the runs at a fixed
+        number of primitives that end a fit (refinement on all trajectories,
+        fixed ``n_primitives``, the start from labels); the search's runs take
+        plain steps. The objective never decreases either way (:func:`.em.run_em`).
     n_restarts : int
         Random restarts (subsample and k-means seeds) per ``n_basis`` value:
         the best start (BIC) is searched further (with ``n_primitives``: the
@@ -222,6 +227,7 @@ class EMHSMMSegmenter(Segmenter):
         transitions: bool = True,
         n_iter: int = 100,
         tol: float = 1e-5,
+        accelerate: bool = True,
         n_restarts: int = 3,
         move_iter: int = 6,
         max_moves: int = 30,
@@ -265,6 +271,7 @@ class EMHSMMSegmenter(Segmenter):
         self.transitions = transitions
         self.n_iter = n_iter
         self.tol = tol
+        self.accelerate = accelerate
         self.n_restarts = n_restarts
         self.move_iter = move_iter
         self.max_moves = max_moves
@@ -328,6 +335,8 @@ class EMHSMMSegmenter(Segmenter):
         working.check_downsample(self.downsample)
         if self.search_trajectories is not None:
             positive_int("search_trajectories", 2)
+        if not isinstance(self.accelerate, bool | np.bool_):
+            raise ValueError(f"accelerate must be True or False; got {self.accelerate!r}")
         if self.basis_search not in ("smallest", "each"):
             raise ValueError(
                 f"basis_search must be 'smallest' or 'each'; got {self.basis_search!r}"

@@ -127,7 +127,16 @@ def refine_from_labels(X, lattice, stats, priors, labelled: dict, cfg: dict, reb
     new = rebuild(search.duration_support(p0))
     if new is not None:
         lattice, stats = new
-    res = em.run_em(stats, lattice, p0, priors, cfg["n_iter"], cfg["tol"], cfg["n_obs"])
+    res = em.run_em(
+        stats,
+        lattice,
+        p0,
+        priors,
+        cfg["n_iter"],
+        cfg["tol"],
+        cfg["n_obs"],
+        accelerate=bool(cfg.get("accelerate", False)),
+    )
     score = search.bic(res, stats.n_dofs, stats.n_basis, priors.transitions)
     record = {**search._record("labels", res, score, accepted=True), "restart": 0}
     return res, score, lattice, record
