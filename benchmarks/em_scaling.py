@@ -25,7 +25,13 @@ Usage::
 
     python -m benchmarks.em_scaling [--sizes 50,100,200,400] [--n-test 100] [--seed 0]
                                     [--regime rest|blend] [--restarts 3] [--jobs 2]
-                                    [--csv out.csv]
+                                    [--csv out.csv] [--plain]
+
+``--plain`` fits with plain EM steps in the final runs (``accelerate=False``,
+the setting before over-relaxed steps became the default), for a before /
+after comparison; ``final_it`` is the number of iterations of the last run
+(the refinement on all tasks) and ``conv`` whether it converged within
+``n_iter``.
 
 ``--tiny`` runs a few tasks with tiny settings (used by the tests).
 """
@@ -67,6 +73,7 @@ def run(
     tiny: bool = False,
     out=print,
     regime: str = "rest",
+    accelerate: bool = True,
 ):
     """Fit and score at every size; returns one dict per size."""
     from threadpoolctl import threadpool_limits
@@ -85,12 +92,17 @@ def run(
     if restarts is not None:
         params["n_restarts"] = int(restarts)
     params["n_jobs"] = int(jobs)
+    params["accelerate"] = bool(accelerate)
     rows = []
     out(
         f"sandwich, {regime} regime, Cartesian view, {lib.n_primitives} true primitives; "
-        f"held-out: {n_test} tasks; n_jobs={jobs}, one BLAS/torch thread per process"
+        f"held-out: {n_test} tasks; n_jobs={jobs}, one BLAS/torch thread per process; "
+        f"seed {seed}; accelerate={bool(accelerate)}"
     )
-    out(f"{'n':>5} {'fit_s':>8} {'K':>3} {'F':>6} {'P':>6} {'R':>6} {'ARI':>6} {'zvc_F':>6}")
+    out(
+        f"{'n':>5} {'fit_s':>8} {'K':>3} {'F':>6} {'P':>6} {'R':>6} {'ARI':>6} {'zvc_F':>6} "
+        f"{'final_it':>8} {'conv':>5}"
+    )
     with threadpool_limits(1):
         for n in sizes:
             train = stitch(lib, int(n), seed=seed, dtype=np.float64, config=cfg)
@@ -116,11 +128,14 @@ def run(
                 "R": f.recall,
                 "ARI": ari,
                 "zvc_F": fz.f,
+                "final_iterations": int(seg.search_log_[-1]["iterations"]),
+                "final_converged": bool(seg.search_log_[-1]["converged"]),
             }
             rows.append(row)
             out(
                 f"{n:>5} {fit_s:>8.1f} {row['K']:>3} {f.f:>6.3f} {f.precision:>6.3f} "
-                f"{f.recall:>6.3f} {ari:>6.3f} {fz.f:>6.3f}"
+                f"{f.recall:>6.3f} {ari:>6.3f} {fz.f:>6.3f} {row['final_iterations']:>8} "
+                f"{'yes' if row['final_converged'] else 'no':>5}"
             )
     if len(rows) > 1:
         slope = np.polyfit(
@@ -142,12 +157,22 @@ def main(argv=None) -> int:
     )
     ap.add_argument("--csv", default=None, help="also write the rows to this CSV file")
     ap.add_argument("--tiny", action="store_true", help="tiny settings (smoke test)")
+    ap.add_argument(
+        "--plain", action="store_true", help="plain EM steps in the final runs (accelerate=False)"
+    )
     args = ap.parse_args(argv)
     sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
     if not sizes or min(sizes) < 1:
         ap.error("--sizes must list positive integers")
     rows = run(
-        sizes, args.n_test, args.seed, args.restarts, args.jobs, tiny=args.tiny, regime=args.regime
+        sizes,
+        args.n_test,
+        args.seed,
+        args.restarts,
+        args.jobs,
+        tiny=args.tiny,
+        regime=args.regime,
+        accelerate=not args.plain,
     )
     if args.csv:
         with open(args.csv, "w", newline="") as fh:
