@@ -40,6 +40,7 @@ def test_stages_and_labels_are_the_learned_primitives(tasks):
     seg = _fitted(tasks)
     em = seg.em_segmenter
     assert seg.n_primitives_ == em.n_primitives_
+    assert seg.synthetic_val_f_ == seg.detector_.val_f_
     assert seg.detector_.dt_ == pytest.approx(tasks.dt)
     # the detector was trained on tasks of the learned library: its classes are its primitives
     assert set(seg.detector_.classes_) <= set(em.promps())
@@ -54,6 +55,7 @@ def test_save_keeps_the_detector_and_drops_the_em_stage(tasks, tmp_path):
     back = Segmenter.load(path)
     assert isinstance(back, ClosedLoopSegmenter) and back.em_segmenter is None
     assert back.n_primitives_ == seg.n_primitives_
+    assert back.synthetic_val_f_ == seg.synthetic_val_f_
     X = tasks.trajectories("cartesian")[:4]
     for a, b in zip(seg.predict(X, dt=tasks.dt), back.predict(X, dt=tasks.dt), strict=True):
         np.testing.assert_array_equal(a, b)

@@ -63,6 +63,9 @@ class ClosedLoopSegmenter(Segmenter):
         The fitted EM stage (kept in memory after a fit, not saved).
     detector_ : NeuralSegmenter
         The trained detector (saved).
+    synthetic_val_f_ : float or None
+        The detector's F on its held-out stitched tasks (the synthetic side of
+        the synthetic-to-real gap).
     """
 
     supervised = False
@@ -161,6 +164,10 @@ class ClosedLoopSegmenter(Segmenter):
         self.detector_ = det
         self.n_primitives_ = int(em.n_primitives_)
         self.stitched_dt_ = None if tasks.dt is None else float(tasks.dt)
+        # the detector's F on its held-out stitched tasks: the synthetic side of
+        # the synthetic-to-real gap that benchmarks.compare reports
+        val = getattr(det, "val_f_", None)
+        self.synthetic_val_f_ = None if val is None else float(val)
 
     def fit_recordings(self, recordings, indices=None, dt=None, n_stitched=None, unlabelled=False):
         """Fit on the recordings at ``indices`` without their boundaries or labels.
@@ -200,6 +207,7 @@ class ClosedLoopSegmenter(Segmenter):
             "dt_": self.dt_,
             "n_primitives_": int(self.n_primitives_),
             "stitched_dt_": self.stitched_dt_,
+            "synthetic_val_f_": getattr(self, "synthetic_val_f_", None),
             "detector": {"params": det.get_params(), "state": djs},
         }
         json.dumps(js)  # a clear error here rather than a half-written file
