@@ -122,6 +122,27 @@ def test_forward_recursion_equals_brute_force_enumeration():
             cover[lat.seg_start[sid] : lat.seg_end[sid]] += gamma[sid].sum()
         np.testing.assert_allclose(cover, 1.0, atol=1e-10)
     np.testing.assert_allclose(first.sum(), lat.n_traj)
+    # the expected counts are the gradients of log Z (central differences of the
+    # brute-force enumeration): first = d/d log_pi, xi = d/d log_a, gamma = d/d scores
+    eps = 1e-5
+
+    def brute(sc=scores, lp=log_pi, la=log_a):
+        return sum(brute_force_log_z(lat, n, sc, lp, la) for n in range(lat.n_traj))
+
+    for i in range(k):
+        d = np.zeros(k)
+        d[i] = eps
+        assert first[i] == pytest.approx((brute(lp=log_pi + d) - brute(lp=log_pi - d)) / (2 * eps))
+        for j in range(k):
+            d2 = np.zeros((k, k))
+            d2[i, j] = eps
+            num = (brute(la=log_a + d2) - brute(la=log_a - d2)) / (2 * eps)
+            assert xi[i, j] == pytest.approx(num, abs=1e-6)
+    for sid in (0, lat.n_segments // 2, lat.n_segments - 1):
+        d3 = np.zeros_like(scores)
+        d3[sid, 1] = eps
+        num = (brute(sc=scores + d3) - brute(sc=scores - d3)) / (2 * eps)
+        assert gamma[sid, 1] == pytest.approx(num, abs=1e-6)
     # Viterbi: the best path's score is the largest of all enumerated ones
     paths, best = lat.viterbi(scores, log_pi, log_a)
     for n, path in enumerate(paths):

@@ -44,6 +44,18 @@ def logsumexp(a: np.ndarray, axis: int) -> np.ndarray:
     return np.squeeze(out, axis=axis)
 
 
+def _log_matmul(la: np.ndarray, mat: np.ndarray) -> np.ndarray:
+    """``log(exp(la) @ mat)`` for rows ``la`` (N, K) of log-weights and ``mat`` (K, K) >= 0.
+
+    Each row is scaled by its largest entry first; a row of ``-inf`` gives
+    ``-inf``, as does a column of ``mat`` that the row's mass cannot reach.
+    """
+    m = np.max(la, axis=1, keepdims=True)
+    m = np.where(np.isfinite(m), m, 0.0)
+    with np.errstate(divide="ignore", under="ignore"):
+        return np.log(np.exp(la - m) @ mat) + m
+
+
 @dataclass
 class Lattice:
     """Candidate lattices of a list of trajectories, with their segment table.
@@ -124,6 +136,10 @@ class Lattice:
         e = self.dense(scores)
         n, m1, s_max, k = e.shape
         last = self.n_last
+        # the transitions in probability space, one matrix product per node
+        # (each row scaled by its largest entry): exp(a) @ A instead of a
+        # logsumexp over an (N, K, K) array
+        a_mat = np.exp(log_a)
         pre = np.full((n, m1, k), -np.inf)
         alpha = np.full((n, m1, k), -np.inf)
         pre[:, 0] = log_pi[None]
@@ -131,16 +147,17 @@ class Lattice:
             s = min(s_max, j)
             starts = j - 1 - np.arange(s)
             alpha[:, j] = logsumexp(pre[:, starts] + e[:, j, :s], axis=1)
-            pre[:, j] = logsumexp(alpha[:, j, :, None] + log_a[None], axis=1)
+            pre[:, j] = _log_matmul(alpha[:, j], a_mat)
         log_z = logsumexp(alpha[np.arange(n), last], axis=1)
         beta = np.full((n, m1, k), -np.inf)
         q = np.full((n, m1, k), -np.inf)
         beta[np.arange(n), last] = 0.0
+        a_t = np.ascontiguousarray(a_mat.T)
         for i in range(m1 - 2, -1, -1):
             s = min(s_max, m1 - 1 - i)
             ends = i + 1 + np.arange(s)
             q[:, i] = logsumexp(e[:, ends, np.arange(s)] + beta[:, ends], axis=1)
-            b = logsumexp(log_a[None] + q[:, i, None, :], axis=2)
+            b = _log_matmul(q[:, i], a_t)
             beta[:, i] = np.where((i == last)[:, None], 0.0, b)
         # posterior of every edge and label
         valid = self.seg_index >= 0
@@ -148,15 +165,23 @@ class Lattice:
         ss = np.broadcast_to(np.arange(s_max)[None, None, :], valid.shape)
         nn = np.broadcast_to(np.arange(n)[:, None, None], valid.shape)
         nv, jv, sv = nn[valid], jj[valid], ss[valid]
-        with np.errstate(under="ignore"):
+        with np.errstate(under="ignore", divide="ignore", invalid="ignore"):
             lg = pre[nv, jv - sv - 1] + e[nv, jv, sv] + beta[nv, jv] - log_z[nv, None]
             gamma_v = np.exp(lg)
             gamma = np.zeros((self.n_segments, k))
             gamma[self.seg_index[valid]] = gamma_v
             first = np.exp(log_pi[None] + q[:, 0] - log_z[:, None]).sum(axis=0)
-            # transitions out of the interior nodes 1 .. M_n - 1
-            lx = alpha[:, 1:, :, None] + log_a[None, None] + q[:, 1:, None, :]
-            xi = np.exp(lx - log_z[:, None, None, None]).sum(axis=(0, 1))
+            # transitions out of the interior nodes 1 .. M_n - 1:
+            # xi[l, k] = A[l, k] sum_(n, j) exp(alpha[n, j, l] + q[n, j, k] - log Z_n),
+            # each factor scaled by its row maximum
+            al, qq = alpha[:, 1:].reshape(-1, k), q[:, 1:].reshape(-1, k)
+            ma = np.max(al, axis=1, keepdims=True)
+            mq = np.max(qq, axis=1, keepdims=True)
+            shift = ma + mq - np.repeat(log_z, m1 - 1)[:, None]
+            keep = np.isfinite(shift[:, 0])
+            wa = np.exp(al[keep] - ma[keep] + shift[keep])
+            wq = np.exp(qq[keep] - mq[keep])
+            xi = a_mat * (wa.T @ wq)
         return log_z, gamma, first, xi
 
     # ---------------------------------------------------------------- Viterbi
