@@ -23,10 +23,6 @@ fit rate: the fitted model is the same with ``unlabelled`` true or false.
 
 from __future__ import annotations
 
-import json
-
-import numpy as np
-
 from .base import Segmenter
 
 __all__ = ["ClosedLoopSegmenter"]
@@ -199,19 +195,14 @@ class ClosedLoopSegmenter(Segmenter):
 
     # -------------------------------------------------------- persistence
     def _get_state(self):
-        """The detector's state (nested) and the closed loop's own figures."""
+        """The learned attributes as any segmenter's, the detector's state nested in them."""
         det = self._check_detector()
+        js, arrays = super()._get_state()
+        js.pop("detector_")
         djs, darr = det._get_state()
-        js = {
-            "n_dofs_": int(self.n_dofs_),
-            "dt_": self.dt_,
-            "n_primitives_": int(self.n_primitives_),
-            "stitched_dt_": self.stitched_dt_,
-            "synthetic_val_f_": getattr(self, "synthetic_val_f_", None),
-            "detector": {"params": det.get_params(), "state": djs},
-        }
-        json.dumps(js)  # a clear error here rather than a half-written file
-        return js, {_DETECTOR + k: v for k, v in darr.items()}
+        js["detector"] = {"params": det.get_params(), "state": djs}
+        arrays.update({_DETECTOR + k: v for k, v in darr.items()})
+        return js, arrays
 
     def _set_state(self, js, arrays):
         from .neural import NeuralSegmenter
@@ -226,11 +217,8 @@ class ClosedLoopSegmenter(Segmenter):
             )
         except (KeyError, TypeError) as exc:
             raise ValueError(f"saved ClosedLoopSegmenter lacks its detector ({exc})") from None
-        for k, v in js.items():
-            setattr(self, k, v)
+        super()._set_state(js, {k: v for k, v in arrays.items() if not k.startswith(_DETECTOR)})
         self.detector_ = det
         self.em_segmenter = None
         if not isinstance(self.n_dofs_, int) or self.n_dofs_ < 1:
             raise ValueError(f"saved ClosedLoopSegmenter has n_dofs_={self.n_dofs_!r}")
-        if self.dt_ is not None:
-            self.dt_ = float(np.float64(self.dt_))
