@@ -92,3 +92,30 @@ def test_accelerate_must_be_a_bool(toy_tasks):
     X, dt = toy_tasks
     with pytest.raises(ValueError, match="accelerate must be True or False"):
         EMHSMMSegmenter(accelerate="yes").fit(X, dt=dt)
+
+
+def test_an_extrapolated_library_that_cannot_be_scored_is_refused(toy_tasks, monkeypatch):
+    # an over-relaxed library may be too ill-conditioned for the Cholesky factor of the
+    # posterior precision; that step is refused and the plain EM step taken instead
+    X, dt = toy_tasks
+    plain = _fit(X, dt, False, n_iter=40, tol=1e-8)
+    real = em.e_step
+    relaxed = set()
+
+    def fake_relaxed(params, new, eta, priors):
+        out = em.HSMMParams(
+            new.mu, new.sigma, new.noise, new.log_pi, new.log_a, new.dur_mean, new.dur_std
+        )
+        relaxed.add(id(out))
+        return out
+
+    def e_step(stats, lattice, params, *a, **k):
+        if id(params) in relaxed:
+            raise np.linalg.LinAlgError("the posterior precision of the weights is not PD")
+        return real(stats, lattice, params, *a, **k)
+
+    monkeypatch.setattr(em, "_relaxed", fake_relaxed)
+    monkeypatch.setattr(em, "e_step", e_step)
+    fast = _fit(X, dt, True, n_iter=40, tol=1e-8)
+    assert relaxed  # steps were tried, and every one refused: the plain run
+    np.testing.assert_allclose(fast.history_, plain.history_, rtol=1e-12)

@@ -49,6 +49,10 @@ a model file
     file alone gives the peaks only: on blended boundaries the EM objective
     prefers cuts at the speed minima, about 0.3 s before the boundaries,
     whenever they are on the lattice (``docs/measured/em-hsmm``).
+``"pretrained"``
+    The model source with the detector shipped with the package
+    (:meth:`NeuralSegmenter.pretrained <probseg.segmenters.neural.NeuralSegmenter.pretrained>`,
+    trained on synthetic tasks only): a model file that needs no training.
 a list
     The union of several sources, at most one model file among them.
 
@@ -87,6 +91,7 @@ __all__ = [
     "load_proposal",
     "parse_sources",
     "proba_peaks",
+    "PRETRAINED",
     "proposal_from_bytes",
     "read_proposal",
     "select_cuts",
@@ -96,6 +101,8 @@ __all__ = [
 
 #: the named candidate sources (anything else in ``candidates`` is a model file)
 SOURCES = ("speed", "kinematic", "grid")
+#: the name of the detector shipped with the package as a model source (``candidates="pretrained"``)
+PRETRAINED = "pretrained"
 #: normalised speed under which a sample counts as at rest (kinematic source)
 MOVING = 0.02
 #: speed (fraction of ``q``) added to the denominator of the direction change rate
@@ -306,14 +313,14 @@ def parse_sources(spec) -> tuple[list[str], str | None]:
         if text in SOURCES:
             if text not in names:
                 names.append(text)
-        elif text.endswith(".npz") or Path(text).is_file():
+        elif text == PRETRAINED or text.endswith(".npz") or Path(text).is_file():
             if text not in models:
                 models.append(text)
         else:
             raise ValueError(
                 f"candidates: unknown source {text!r}; expected one of {', '.join(SOURCES)}, "
-                "a list of them, or the path of a saved probseg model file (.npz) with "
-                "predict_proba"
+                f"{PRETRAINED!r} (the shipped detector), a list of them, or the path of a "
+                "saved probseg model file (.npz) with predict_proba"
             )
     if len(models) > 1:
         raise ValueError(f"candidates: at most one model file; got {models}")
@@ -342,6 +349,8 @@ def load_proposal(path) -> tuple[object, bytes]:
     from probseg._io import MissingFileError
     from probseg.segmenters.base import Segmenter
 
+    if str(path) == PRETRAINED:
+        return _load_pretrained()
     path = Path(path)
     if not path.is_file():
         raise MissingFileError(f"candidates: model file {path} does not exist")
@@ -351,6 +360,24 @@ def load_proposal(path) -> tuple[object, bytes]:
     except ValueError as exc:
         raise ValueError(f"candidates: model file {path} cannot be used: {exc}") from None
     return _check_proposal(seg, str(path)), blob
+
+
+def _load_pretrained() -> tuple[object, bytes]:
+    """The detector shipped with the package (``candidates="pretrained"``) and its bytes."""
+    from importlib import resources
+
+    from probseg.segmenters.base import Segmenter
+
+    res = resources.files("probseg.segmenters.neural.pretrained").joinpath("general.npz")
+    if not res.is_file():
+        raise ValueError(
+            f"candidates={PRETRAINED!r}: the shipped detector is missing from this "
+            f"installation ({res}); write it with python -m benchmarks.pretrain"
+        )
+    with resources.as_file(res) as path:
+        blob = Path(path).read_bytes()
+        seg = Segmenter.load(path)
+    return _check_proposal(seg, PRETRAINED), blob
 
 
 def proposal_from_bytes(blob: bytes, name: str = "stored proposal model"):

@@ -371,7 +371,8 @@ def run_em(
             if cand is not None:
                 try:
                     trial = e_step(stats, lattice, cand)
-                except FloatingPointError:
+                except (FloatingPointError, np.linalg.LinAlgError):
+                    # an extrapolated library can be too ill-conditioned to score: refused
                     trial = None
                 if trial is not None and (
                     float(trial[0].sum()) + log_prior(cand, priors) > hist[-1]

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import em, search, supervision
+from . import em, proposal_start, search, supervision
 from .scoring import SegmentStats
 
 __all__ = ["run_one", "transfer", "refine_all", "no_transitions", "CLOSED_FORM"]
@@ -82,7 +82,29 @@ def run_one(job) -> dict:
         return pyro_fit.run_one(seg, X, ctx, b, lattice, stats, priors)
     rngs = [np.random.default_rng([int(seg.seed), r, b]) for r in range(int(seg.n_restarts))]
     log: list[dict] = []
-    if ctx["labelled"] is not None:
+    pseudo = ctx["labelled"] is not None and bool(ctx["labelled"].get("pseudo"))
+    proposed = ctx["labelled"]["boundaries"] if pseudo else None
+
+    def starts(Xs, bounds, k, exact=False):
+        """One start per restart from the proposed segmentation (``init="proposal"``)."""
+        return [
+            proposal_start.initial_from_segmentation(
+                Xs, bounds, k, priors, 16, ctx["scale"], rng, exact_k=exact
+            )
+            for rng in rngs
+        ]
+
+    def grid_starts(Xs, bounds):
+        """Starts at every size of the proposal grid, each restart's generator per size."""
+        sizes = proposal_start.start_sizes(int(seg.init_primitives))
+        init = [
+            proposal_start.initial_from_segmentation(Xs, bounds, k, priors, 16, ctx["scale"], rng)
+            for rng in rngs
+            for k in sizes
+        ]
+        return init, [rng for rng in rngs for _ in sizes]
+
+    if ctx["labelled"] is not None and not pseudo:
         cfg = {
             "n_iter": int(seg.n_iter),
             "tol": float(seg.tol),
@@ -107,9 +129,10 @@ def run_one(job) -> dict:
         )
         sub = _subsample(len(X), seg.search_trajectories, int(seg.seed))
         if sub is None:
+            init, rr = grid_starts(X, proposed) if pseudo else (None, rngs)
             res, score, lattice, _ = search.select_model(
-                X, lattice, stats, priors, cfg, ctx["scale"], rngs, n_obs, log,
-                rebuilder(X, cuts, lattice),
+                X, lattice, stats, priors, cfg, ctx["scale"], rr, n_obs, log,
+                rebuilder(X, cuts, lattice), initial=init,
             )  # fmt: skip
             out = _result(res, score, lattice, b, log)
             out["sub"] = None
@@ -120,9 +143,10 @@ def run_one(job) -> dict:
             stats_s = SegmentStats(Xs, lat_s, b, None)
             n_obs_s = int(sum(len(x) for x in Xs))
             # the final run on the subsample only ranks the basis sizes: loose tolerance
+            init, rr = grid_starts(Xs, [proposed[i] for i in sub]) if pseudo else (None, rngs)
             res_s, score_s, lat_s, _ = search.select_model(
-                Xs, lat_s, stats_s, priors, cfg, ctx["scale"], rngs, n_obs_s, log,
-                rebuilder(Xs, cs, lat_s), final_tol=10.0 * float(seg.tol),
+                Xs, lat_s, stats_s, priors, cfg, ctx["scale"], rr, n_obs_s, log,
+                rebuilder(Xs, cs, lat_s), final_tol=10.0 * float(seg.tol), initial=init,
             )  # fmt: skip
             for rec in log:
                 rec["trajectories"] = len(sub)
@@ -132,19 +156,23 @@ def run_one(job) -> dict:
             return out
     else:
         best = None
+        first = starts(X, proposed, int(seg.n_primitives), exact=True) if pseudo else None
         for r, rng in enumerate(rngs):
-            p0 = search.initial_library(
-                X,
-                lattice,
-                stats,
-                priors,
-                int(seg.n_primitives),
-                int(seg.init_trajectories),
-                16,
-                ctx["scale"],
-                rng,
-                exact_k=True,
-            )
+            if pseudo:
+                p0 = first[r]
+            else:
+                p0 = search.initial_library(
+                    X,
+                    lattice,
+                    stats,
+                    priors,
+                    int(seg.n_primitives),
+                    int(seg.init_trajectories),
+                    16,
+                    ctx["scale"],
+                    rng,
+                    exact_k=True,
+                )
             if not seg.transitions:
                 p0 = no_transitions(p0)
             res = em.run_em(

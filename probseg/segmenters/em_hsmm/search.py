@@ -267,6 +267,7 @@ def select_model(
     log,
     rebuild=None,
     final_tol: float | None = None,
+    initial=None,
 ):
     """Steps 1-4 of the module docstring; returns the final EM result, its BIC and the lattice.
 
@@ -287,17 +288,20 @@ def select_model(
     starts = []
     start_iter = cfg.n_iter if cfg.start_iter is None else min(cfg.n_iter, cfg.start_iter)
     for i, rng in enumerate(rngs):
-        p0 = initial_library(
-            X,
-            lattice,
-            stats,
-            priors,
-            cfg.init_primitives,
-            cfg.init_trajectories,
-            cfg.n_phase,
-            scale,
-            rng,
-        )
+        if initial is not None:
+            p0 = initial[i]
+        else:
+            p0 = initial_library(
+                X,
+                lattice,
+                stats,
+                priors,
+                cfg.init_primitives,
+                cfg.init_trajectories,
+                cfg.n_phase,
+                scale,
+                rng,
+            )
         res = em.run_em(stats, lattice, p0, priors, start_iter, loose, n_obs, cfg.min_count)
         lat_i, stats_i = lattice, stats
         if rebuild is not None:

@@ -10,7 +10,7 @@ import numpy as np
 from probseg.promp import ProMP
 from probseg.segmenters.base import Segmenter
 
-from . import em, fitting, supervision, working
+from . import em, fitting, proposal_start, supervision, working
 from .candidates import CandidateSources, parse_sources, read_proposal, sources_of
 from .lattice import Lattice, build_lattice
 from .scoring import SegmentStats
@@ -85,11 +85,15 @@ class EMHSMMSegmenter(Segmenter):
         ``max_span`` and ``max_candidates``.
     proposal_threshold : float
         Lowest peak of the model file's boundary probability that is a candidate.
-    init : {"kmeans", "labels"}
+    init : {"kmeans", "labels", "proposal"}
         ``"kmeans"`` (default): unsupervised, given boundaries and labels are
         ignored. ``"labels"``: semi-supervised (:mod:`.supervision`), ``fit``
         needs boundaries and labels: one primitive per label, started from its
         labelled segments and refined by EM; the primitives keep the labels.
+        ``"proposal"``: unsupervised, started from the segmentation that the
+        model file of ``candidates`` (or ``"pretrained"``) predicts on the
+        training trajectories (:mod:`.proposal_start`), then searched as with
+        ``"kmeans"``; boundaries and labels are ignored.
     transitions : bool
         Learn a transition matrix (HSMM); False: every segment draws its
         primitive from one categorical distribution.
@@ -356,8 +360,8 @@ class EMHSMMSegmenter(Segmenter):
             raise ValueError("cov_prior_strength must be > 0 (it keeps the covariances SPD)")
         if self.dur_std_floor <= 0:
             raise ValueError("dur_std_floor must be > 0")
-        parse_sources(self.candidates)
-        supervision.check_settings(self.init, self.n_primitives, self.proposal_threshold)
+        _, model = parse_sources(self.candidates)
+        supervision.check_settings(self.init, self.n_primitives, self.proposal_threshold, model)
 
     def _basis_grid(self) -> list[int]:
         grid = self.n_basis if isinstance(self.n_basis, list | tuple) else [self.n_basis]
@@ -484,7 +488,7 @@ class EMHSMMSegmenter(Segmenter):
         carried = (
             self.basis_search == "smallest"
             and self.n_primitives is None
-            and labelled is None
+            and (labelled is None or labelled.get("pseudo"))
             and (self.engine, self.duration, self.emission) == fitting.CLOSED_FORM
         )
         if carried and len(jobs) > 1:  # one search, carried to the other basis sizes
@@ -528,7 +532,8 @@ class EMHSMMSegmenter(Segmenter):
         self.dur_mean_ = params.dur_mean
         self.dur_std_ = params.dur_std
         self.counts_ = best["count"][order]
-        self.label_names_ = None if labelled is None else [labelled["names"][i] for i in order]
+        named = labelled is not None and not labelled.get("pseudo")
+        self.label_names_ = [labelled["names"][i] for i in order] if named else None
         self.history_ = [float(h) for h in best["history"]]
         self.log_likelihood_ = float(best["log_likelihood"])
         self.objective_ = float(best["history"][-1])
@@ -555,6 +560,8 @@ class EMHSMMSegmenter(Segmenter):
                     f"(min_duration = {min_dur} samples); drop it or lower min_duration"
                 )
         self._proposal, self.proposal_model_, self.proposal_sha256_ = read_proposal(self.candidates)
+        if self.init == "proposal":
+            return proposal_start.proposed_cuts(self._sources(), X, dt)
         if self.init != "labels":
             return self._sources().cuts(X, dt), None
         return supervision.labelled_cuts(self._sources(), X, boundaries, labels, dt)

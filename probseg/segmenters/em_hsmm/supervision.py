@@ -36,16 +36,21 @@ __all__ = [
 ]
 
 #: the values of the ``init`` setting
-INITS = ("kmeans", "labels")
+INITS = ("kmeans", "labels", "proposal")
 
 
-def check_settings(init, n_primitives, proposal_threshold) -> None:
-    """Validate ``init`` (with ``n_primitives``) and ``proposal_threshold``."""
+def check_settings(init, n_primitives, proposal_threshold, model=None) -> None:
+    """Validate ``init`` (with ``n_primitives`` and ``model``, the model file) and the threshold."""
     v = proposal_threshold
     if isinstance(v, bool) or not isinstance(v, int | float) or not (0 <= v < 1):
         raise ValueError(f"proposal_threshold must be a number in [0, 1); got {v!r}")
     if init not in INITS:
         raise ValueError(f"init must be one of {INITS}; got {init!r}")
+    if init == "proposal" and model is None:
+        raise ValueError(
+            "init='proposal' starts from a boundary detector's segmentation: candidates must "
+            "name a model file (a saved segmenter with predict_proba) or 'pretrained'"
+        )
     if init == "labels" and n_primitives is not None:
         raise ValueError(
             "init='labels' takes the number of primitives from the training labels; "
@@ -155,6 +160,10 @@ def on_working_grid(labelled: dict, grid) -> dict:
     for n, b in enumerate(labelled["boundaries"]):
         b = np.asarray(b, dtype=np.int64)
         w = np.floor(b / grid.step + 0.5).astype(np.int64)  # as the cuts
+        if labelled.get("pseudo"):  # proposed cuts (init="proposal"): merged, not refused
+            w = np.unique(w)
+            out.append(w[(w > 0) & (w < len(grid.X[n]))])
+            continue
         if len(np.unique(w)) != len(w) or (len(w) and (w.min() <= 0 or w.max() >= len(grid.X[n]))):
             raise ValueError(
                 f"boundaries[{n}]: a labelled segment is shorter than the working step "
