@@ -33,7 +33,13 @@ has none of its own.
 Usage::
 
     python -m benchmarks.closed_loop [--n-train 200] [--n-test 100] [--n-stitched 400]
-        [--regime rest|blend|both] [--seed 0] [--csv FILE]
+        [--regime rest|blend|both] [--seed 0] [--em KEY=VALUE ...] [--csv FILE]
+
+``--em KEY=VALUE`` (repeatable) sets an EM/HSMM setting of the loop's first
+stage (the value read as JSON where it parses, else as a string), e.g.
+``--em init=proposal --em candidates=pretrained``: the EM learner started from
+the segmentation of the detector shipped with the package (trained on
+synthetic tasks only; still no label of the demonstrations).
 
 ``--tiny`` runs a few tasks with tiny settings (used by the tests).
 """
@@ -47,6 +53,7 @@ for _k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import csv  # noqa: E402
+import json  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
@@ -64,7 +71,9 @@ TINY_EM = {
 TINY_NEURAL = {"epochs": 2, "width": 8, "depth": 2}
 
 
-def run_regime(regime: str, n_train: int, n_test: int, n_stitched: int, seed: int, tiny=False):
+def run_regime(
+    regime: str, n_train: int, n_test: int, n_stitched: int, seed: int, tiny=False, em=None
+):
     """The rows of one regime (see the module docstring)."""
     from benchmarks.compare.data import generated_set
     from probseg.library import load_library
@@ -98,8 +107,9 @@ def run_regime(regime: str, n_train: int, n_test: int, n_stitched: int, seed: in
 
     rows = []
     neural_kw = dict(TINY_NEURAL if tiny else {})
+    em_kw = {**(TINY_EM if tiny else {}), **(em or {})}
     loop = ClosedLoopSegmenter(
-        em=dict(TINY_EM) if tiny else None,
+        em=em_kw or None,
         detector=neural_kw or None,
         n_stitched=n_stitched,
         library_demos=10,
@@ -133,7 +143,19 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--csv", default=None, help="also write the rows to this CSV file")
     ap.add_argument("--tiny", action="store_true", help="tiny settings (smoke test)")
+    ap.add_argument(
+        "--em", action="append", default=[], metavar="KEY=VALUE", help="an EM/HSMM setting"
+    )
     args = ap.parse_args(argv)
+    em = {}
+    for item in args.em:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            ap.error(f"--em expects KEY=VALUE; got {item!r}")
+        try:
+            em[key] = json.loads(text)
+        except json.JSONDecodeError:
+            em[key] = text
     if min(args.n_train, args.n_test, args.n_stitched) < 2:
         ap.error("--n-train, --n-test and --n-stitched must be >= 2")
     regimes = ["rest", "blend"] if args.regime == "both" else [args.regime]
@@ -149,7 +171,7 @@ def main(argv=None) -> int:
     )
     for regime in regimes:
         for row in run_regime(
-            regime, args.n_train, args.n_test, args.n_stitched, args.seed, args.tiny
+            regime, args.n_train, args.n_test, args.n_stitched, args.seed, args.tiny, em
         ):
             rows.append(row)
             k = row.get("K", "")

@@ -151,3 +151,21 @@ def test_closed_loop_benchmark_runs_at_a_tiny_size(capsys):
     out = capsys.readouterr().out
     for method in ("closed_loop", "em_hsmm", "zvc", "neural_supervised"):
         assert f"rest   {method}" in out
+
+
+def test_closed_loop_benchmark_takes_em_settings(capsys):
+    from benchmarks import closed_loop
+
+    argv = ["--tiny", "--n-train", "6", "--n-test", "3", "--n-stitched", "6", "--regime", "blend"]
+    em_args = [
+        "--em",
+        "init=proposal",
+        "--em",
+        "candidates=pretrained",
+        "--em",
+        "init_primitives=8",
+    ]
+    assert closed_loop.main(argv + em_args) == 0
+    assert "blend  closed_loop" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        closed_loop.main(argv + ["--em", "init"])
