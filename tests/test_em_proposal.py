@@ -158,3 +158,28 @@ def test_proposal_start_needs_a_model_source():
         EMHSMMSegmenter(init="proposal").fit([np.zeros((50, 2)) + np.arange(50)[:, None]])
     with pytest.raises(ValueError, match="init must be one of"):
         EMHSMMSegmenter(init="detector").fit([np.zeros((50, 2)) + np.arange(50)[:, None]])
+
+
+def test_start_features_add_the_displacement_and_best_kmeans_has_least_inertia():
+    from probseg.segmenters.em_hsmm.lattice import build_lattice
+
+    rng = np.random.default_rng(3)
+    X = [np.cumsum(rng.standard_normal((90, 2)), axis=0) for _ in range(3)]
+    lat = build_lattice([np.array([30, 60])] * 3, [90] * 3, 1, 10**9, 1)
+    ids = np.arange(lat.n_segments)
+    scale = np.concatenate(X).std(axis=0)
+    f = proposal_start.start_features(X, lat, ids, 8, scale)
+    base = em.segment_features(X, lat, ids, 8, scale)
+    np.testing.assert_array_equal(f[:, :16], base[:, :-1])
+    np.testing.assert_array_equal(f[:, -1], base[:, -1])
+    pos = base[:, :-1].reshape(-1, 2, 8)
+    np.testing.assert_allclose(f[:, 16:-1], (pos - pos[:, :, :1]).reshape(len(f), -1))
+
+    def inertia(lab, feats):
+        return sum(((feats[lab == j] - feats[lab == j].mean(0)) ** 2).sum() for j in set(lab))
+
+    feats = rng.standard_normal((200, 3))
+    best = proposal_start.best_kmeans(feats, 6, np.random.default_rng(0), n_init=10)
+    again = np.random.default_rng(0)
+    singles = [inertia(em.kmeans(feats, 6, again), feats) for _ in range(10)]
+    assert inertia(best, feats) == pytest.approx(min(singles))

@@ -12,13 +12,16 @@ are cut, and the EM learner decides what the segments are:
    with the cuts one candidate spacing either side (as the labelled
    boundaries of ``init="labels"`` are), beside the peaks of its boundary
    probability.
-2. **Start.** The proposed segments are clustered by k-means on the
-   representation of the model search (positions at ``n_phase`` phases in
-   units of each DoF's spread, and the log-duration), into
-   ``init_primitives`` groups (at most half the number of segments), or
-   into ``n_primitives`` when that is given. A hard M-step of those groups
-   gives the first library: one start per random restart (its own k-means
-   seeding).
+2. **Start.** The proposed segments are clustered by k-means (the best of
+   ``N_INIT`` seedings) on the representation of the model search
+   (positions at ``n_phase`` phases in units of each DoF's spread, and the
+   log-duration) joined by each segment's displacement from its first
+   sample, into ``init_primitives`` groups and into its half, quarter and
+   eighth (:func:`start_sizes`; each at most half the number of segments),
+   or into ``n_primitives`` when that is given. A hard M-step of each
+   grouping gives a first library; the search continues from the one with
+   the best BIC after its first EM runs (one set of starts per random
+   restart, each with its own k-means seeding).
 3. **EM and model search.** From that start the search runs as in the
    unsupervised fit (:func:`.search.select_model`: sparsification, then
    remove, split and merge moves accepted by BIC), or, with
@@ -42,6 +45,8 @@ from .scoring import SegmentStats
 
 #: number of start sizes: ``init_primitives``, its half, its quarter, ...
 START_SIZES = 4
+#: k-means runs per start (the one of least inertia is kept)
+N_INIT = 10
 
 __all__ = ["proposed_boundaries", "proposed_cuts", "initial_from_segmentation"]
 
@@ -90,6 +95,38 @@ def proposed_cuts(sources, X: list, dt) -> tuple[list, dict]:
     bounds = proposed_boundaries(sources.proposal, Xc, dt)
     forced = forced_cuts(bounds, [len(x) for x in X], int(sources.spacing))
     return sources.cuts(X, dt, forced), {"boundaries": bounds, "pseudo": True}
+
+
+def start_features(X, lattice, seg_ids, n_phase: int, scale: np.ndarray) -> np.ndarray:
+    """The search's segment representation with each segment's displacement beside it.
+
+    Positions at ``n_phase`` phases in units of each DoF's spread and the
+    log-duration (:func:`.em.segment_features`), plus the same positions
+    less the segment's first one. A blended segment begins inside the
+    previous movement, so its positions alone mix the neighbour into it; its
+    displacement is the movement's own (on the true segments of blended
+    sandwich tasks, k-means into 14 groups: label ARI 0.66-0.68 from
+    positions, 0.76-0.81 with displacements; ``docs/measured/em-hsmm``).
+    """
+    f = em.segment_features(X, lattice, seg_ids, n_phase, scale)
+    d = X[0].shape[1]
+    pos = f[:, :-1].reshape(len(f), d, n_phase)
+    disp = (pos - pos[:, :, :1]).reshape(len(f), -1)
+    return np.hstack([f[:, :-1], disp, f[:, -1:]])
+
+
+def best_kmeans(features: np.ndarray, k: int, rng: np.random.Generator, n_init: int = N_INIT):
+    """The labels of the best of ``n_init`` k-means runs (:func:`.em.kmeans`), by inertia."""
+    best, best_cost = None, np.inf
+    for _ in range(int(n_init)):
+        lab = em.kmeans(features, k, rng)
+        cost = 0.0
+        for j in np.unique(lab):
+            g = features[lab == j]
+            cost += float(((g - g.mean(axis=0)) ** 2).sum())
+        if cost < best_cost:
+            best, best_cost = lab, cost
+    return best
 
 
 def start_sizes(largest: int, n: int = START_SIZES) -> list[int]:
@@ -153,8 +190,8 @@ def initial_from_segmentation(
             "primitive) are needed; give more trajectories or lower n_primitives"
         )
     k = int(k) if exact_k else max(1, min(int(k), len(ids) // 2))
-    feats = em.segment_features(X, lat, ids, n_phase, scale)
-    lab = em.kmeans(feats, k, rng)
+    feats = start_features(X, lat, ids, n_phase, scale)
+    lab = best_kmeans(feats, k, rng)
     if not exact_k:
         used = np.unique(lab)
         remap = np.full(k, -1)
