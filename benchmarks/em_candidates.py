@@ -21,7 +21,11 @@ seeds ``2 * seed`` and ``2 * seed + 1`` as there, no cache), Cartesian view.
    the test tasks: F at ±0.1 s and ±0.5 s, the number of primitives ``K``
    (truth: 14) and the fit time. ``labels`` is the semi-supervised fit
    (``init="labels"`` on the same tasks, with their boundaries and labels,
-   model-file candidates).
+   model-file candidates). ``pretrained`` takes its candidates from the
+   detector shipped with the package (trained on synthetic tasks only, not
+   on these), and ``pretrained-start`` also starts the unsupervised search
+   from that detector's segmentation (``init="proposal"``); neither reads a
+   label of the training tasks.
 
 Usage::
 
@@ -57,7 +61,11 @@ SOURCES = {
     "model": {"candidates": "MODEL"},
     "speed+model": {"candidates": ["speed", "MODEL"]},
     "labels": {"candidates": "MODEL", "init": "labels"},
+    "pretrained": {"candidates": "pretrained"},
+    "pretrained-start": {"candidates": "pretrained", "init": "proposal"},
 }
+#: sources whose test lattice is another source's (no row of their own in part (a))
+SAME_LATTICE = ("labels", "pretrained-start")
 #: the EM search settings of part (b) (beside those of the source)
 EM_SETTINGS = {"n_basis": 15, "n_restarts": 1}
 TINY_EM = {
@@ -152,7 +160,7 @@ def run(args, out=print) -> list[dict]:
     neural_kw = {**neural_kw, "epochs": int(args.neural_epochs), "seed": int(args.seed)}
     em_sources = [s for s in args.em_sources.split(",") if s]
     rows: list[dict] = []
-    steps = len(args.regimes) * (2 + len(SOURCES) - 1 + len(em_sources))
+    steps = len(args.regimes) * (2 + len(SOURCES) - len(SAME_LATTICE) + len(em_sources))
     bar = tqdm(total=steps, desc="em_candidates", unit="step", disable=args.no_progress)
     with threadpool_limits(1):
         for regime in args.regimes:
@@ -172,7 +180,7 @@ def run(args, out=print) -> list[dict]:
             out(f"(a) lattice recall within ±{MARGIN_S} s on the test tasks")
             out(f"{'source':<12} {'recall':>7} {'cand/s':>7}")
             for source in SOURCES:
-                if source == "labels":
+                if source in SAME_LATTICE:
                     continue
                 src = sources_for(_settings(source, model_path), test.dt)
                 cuts = src.cuts(test.trajectories("cartesian"), test.dt)

@@ -319,12 +319,14 @@ def test_benchmark_runs_at_a_tiny_size(tmp_path, capsys):
     from benchmarks import em_candidates
 
     argv = ["--tiny", "--regimes", "blend", "--n-train", "6", "--n-test", "3", "--em-train", "6"]
-    argv += ["--em-sources", "speed,labels", "--neural-epochs", "1", "--no-progress"]
+    argv += ["--em-sources", "speed,labels,pretrained-start", "--neural-epochs", "1"]
+    argv += ["--no-progress"]
     argv += ["--out", str(tmp_path), "--csv", str(tmp_path / "rows.csv")]
     assert em_candidates.main(argv) == 0
     text = capsys.readouterr().out
-    for source in ("speed", "kinematic", "grid", "model", "speed+model", "labels"):
+    for source in ("speed", "kinematic", "grid", "model", "speed+model", "labels", "pretrained"):
         assert f"\n{source} " in text
+    assert "\npretrained-start " in text
     assert (tmp_path / "neural-blend.npz").is_file()
     rows = (tmp_path / "rows.csv").read_text().splitlines()
-    assert len(rows) == 1 + 1 + 5 + 2  # header, neural, five recalls, two EM fits
+    assert len(rows) == 1 + 1 + 6 + 3  # header, neural, six recalls, three EM fits
