@@ -19,6 +19,9 @@ development machine:
         --seed 0 --threads 2 --out probseg/segmenters/neural/pretrained/general.npz
 
 (training time and validation F in ``docs/measured/pretrained/README.md``).
+``--builtin-fraction 0`` trains on random libraries only: a detector that has
+never seen a task of the built-in libraries (the sandwich scene, LASA), for
+measuring on them without that overlap.
 """
 
 from __future__ import annotations
@@ -28,7 +31,7 @@ import sys
 import time
 from pathlib import Path
 
-from probseg.corpus import general_corpus
+from probseg.corpus import CorpusConfig, general_corpus
 from probseg.segmenters.neural import NeuralSegmenter
 
 #: the detector's settings (``--width`` and ``--depth`` change the two sizes)
@@ -61,13 +64,23 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=None, help="torch threads")
     ap.add_argument("--width", type=int, default=SETTINGS["width"])
     ap.add_argument("--depth", type=int, default=SETTINGS["depth"])
+    ap.add_argument(
+        "--builtin-fraction",
+        type=float,
+        default=CorpusConfig.builtin_fraction,
+        help="share of corpus tasks from the built-in libraries (0: random libraries only, "
+        "a detector that has never seen the sandwich or LASA primitives)",
+    )
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     if args.n_tasks < 2 or args.epochs < 1:
         ap.error("--n-tasks must be >= 2 and --epochs >= 1")
+    if not 0.0 <= args.builtin_fraction <= 1.0:
+        ap.error("--builtin-fraction must be in [0, 1]")
     ckpt = args.checkpoint or args.out.with_name(args.out.name + ".ckpt")
     t0 = time.perf_counter()
-    X, B, sources = general_corpus(args.n_tasks, seed=args.seed)
+    config = CorpusConfig(builtin_fraction=float(args.builtin_fraction))
+    X, B, sources = general_corpus(args.n_tasks, seed=args.seed, config=config)
     t_corpus = time.perf_counter() - t0
     n_steps = sum(len(x) for x in X)
     print(

@@ -211,3 +211,24 @@ def test_pretrain_script_end_to_end(tmp_path, capsys):
     again = NeuralSegmenter.load(out)
     x = [_trajectory(d=3)]
     np.testing.assert_array_equal(seg.predict_proba(x, dt=DT)[0], again.predict_proba(x, dt=DT)[0])
+
+
+def test_pretrain_script_random_libraries_only(tmp_path, capsys, monkeypatch):
+    import probseg.corpus as corpus
+
+    seen = {}
+    real = corpus.general_corpus
+
+    def spy(n, seed=0, config=None):
+        seen["config"] = config
+        return real(n, seed=seed, config=config)
+
+    monkeypatch.setattr(pretrain, "general_corpus", spy)
+    out = tmp_path / "r.npz"
+    args = ["--n-tasks", "6", "--epochs", "1", "--out", str(out), "--builtin-fraction", "0"]
+    assert pretrain.main([*args, "--width", "8", "--depth", "2", "--threads", "1"]) == 0
+    assert seen["config"].builtin_fraction == 0.0 and out.is_file()
+    X, B, sources = real(6, seed=0, config=seen["config"])
+    assert all(s.startswith("random") for s in sources)
+    with pytest.raises(SystemExit):
+        pretrain.main(["--out", str(out), "--builtin-fraction", "1.5"])
