@@ -71,15 +71,23 @@ def main(argv=None) -> int:
         help="share of corpus tasks from the built-in libraries (0: random libraries only, "
         "a detector that has never seen the sandwich or LASA primitives)",
     )
+    ap.add_argument(
+        "--blend-share",
+        type=float,
+        default=CorpusConfig.blend_share,
+        help="share of random-library tasks whose neighbours overlap (blended boundaries)",
+    )
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     if args.n_tasks < 2 or args.epochs < 1:
         ap.error("--n-tasks must be >= 2 and --epochs >= 1")
-    if not 0.0 <= args.builtin_fraction <= 1.0:
-        ap.error("--builtin-fraction must be in [0, 1]")
+    if not 0.0 <= args.builtin_fraction <= 1.0 or not 0.0 <= args.blend_share <= 1.0:
+        ap.error("--builtin-fraction and --blend-share must be in [0, 1]")
     ckpt = args.checkpoint or args.out.with_name(args.out.name + ".ckpt")
     t0 = time.perf_counter()
-    config = CorpusConfig(builtin_fraction=float(args.builtin_fraction))
+    config = CorpusConfig(
+        builtin_fraction=float(args.builtin_fraction), blend_share=float(args.blend_share)
+    )
     X, B, sources = general_corpus(args.n_tasks, seed=args.seed, config=config)
     t_corpus = time.perf_counter() - t0
     n_steps = sum(len(x) for x in X)

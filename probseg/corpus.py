@@ -37,6 +37,10 @@ from .stitch import Renderer, StitchConfig, stitch
 
 __all__ = ["CorpusConfig", "general_corpus", "random_library"]
 
+#: overlap of two blended neighbours as a fraction of the shorter one (``blend_share``),
+#: the range of StitchMP's ``blend`` regime
+BLEND_OVERLAP = (0.2, 0.4)
+
 
 @dataclass
 class CorpusConfig:
@@ -67,6 +71,13 @@ class CorpusConfig:
         Share of tasks with a hold between two segments.
     periodic_fraction : float
         Share of the primitives of a random library that oscillate.
+    blend_share : float
+        Share of the random-library tasks (those without velocity-continuous
+        junctions and without a hold) whose neighbours overlap and add their
+        displacements, as StitchMP's ``blend`` regime does (overlap 20-40 % of
+        the shorter piece, the boundary at its middle). 0 (default) leaves the
+        corpus of the shipped detector as it was; the built-in libraries
+        bring blended sandwich tasks either way.
     """
 
     dt: float = 0.02
@@ -80,6 +91,7 @@ class CorpusConfig:
     smooth_fraction: float = 0.5
     hold_fraction: float = 0.15
     periodic_fraction: float = 0.3
+    blend_share: float = 0.0
 
     def validate(self) -> CorpusConfig:
         for name in ("channels", "primitives", "segments"):
@@ -92,7 +104,13 @@ class CorpusConfig:
                 raise ValueError(f"{name} must satisfy 0 <= min <= max; got {(lo, hi)}")
         if not (np.isfinite(self.dt) and self.dt > 0):
             raise ValueError(f"dt must be a positive number of seconds; got {self.dt}")
-        for name in ("builtin_fraction", "smooth_fraction", "hold_fraction", "periodic_fraction"):
+        for name in (
+            "builtin_fraction",
+            "smooth_fraction",
+            "hold_fraction",
+            "periodic_fraction",
+            "blend_share",
+        ):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"{name} must lie in [0, 1]; got {v}")
@@ -188,7 +206,14 @@ def _random_plan(lib, laws, cfg: CorpusConfig, rng):
         holds[i] = True
         durs[i] = max(2, int(rng.uniform(0.2, 1.5) / cfg.dt))
     smooth = rng.random() < cfg.smooth_fraction
-    return plan_sequence(laws, seq, durs, rng, holds, smooth)
+    plan = plan_sequence(laws, seq, durs, rng, holds, smooth)
+    # drawn only when asked for, so that the default corpus keeps its random stream
+    if cfg.blend_share > 0 and n > 1 and not smooth and not any(holds):
+        if rng.random() < cfg.blend_share:
+            d = plan.durations
+            f = rng.uniform(*BLEND_OVERLAP, size=n - 1)
+            plan.overlaps = np.maximum(1, np.floor(f * np.minimum(d[:-1], d[1:]))).astype(np.int64)
+    return plan
 
 
 def _with_rests(x, b, cfg: CorpusConfig, rng):

@@ -58,3 +58,35 @@ def test_corpus_config_refuses_bad_ranges(bad, match):
         CorpusConfig(**bad).validate()
     with pytest.raises(ValueError, match="n_tasks"):
         general_corpus(0)
+
+
+def test_blend_share_makes_neighbours_overlap_and_leaves_the_default_stream():
+    base = dict(
+        builtin_fraction=0.0,
+        smooth_fraction=0.0,
+        hold_fraction=0.0,
+        periodic_fraction=0.0,
+        noise=(0.0,),
+        rest_s=(0.0, 0.0),
+    )
+
+    def boundary_speed(cfg):
+        X, B, _ = general_corpus(16, seed=2, config=cfg)
+        out = []
+        for x, b in zip(X, B, strict=True):
+            s = np.linalg.norm(np.gradient(x, axis=0), axis=1)
+            out.extend(s[b] / np.median(s))
+        return np.median(out)
+
+    rest = boundary_speed(CorpusConfig(**base))
+    blend = boundary_speed(CorpusConfig(**base, blend_share=1.0))
+    # blended, the two pieces move together at the boundary: the speed there is
+    # about twice what it is where they meet one after the other
+    assert blend > 1.5 * rest, (rest, blend)
+    # blend_share 0 draws nothing: the same corpus as before the setting existed
+    X0, _, _ = general_corpus(8, seed=5)
+    X1, _, _ = general_corpus(8, seed=5, config=CorpusConfig(blend_share=0.0))
+    for a, b in zip(X0, X1, strict=True):
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(ValueError, match="blend_share"):
+        general_corpus(4, config=CorpusConfig(blend_share=1.5))
