@@ -70,6 +70,19 @@ def test_fit_recordings_reads_no_label(recset):
     x = recset.recordings[3].data
     np.testing.assert_array_equal(a.predict([x], dt=recset.dt)[0], b.predict([x], dt=recset.dt)[0])
     assert a.dt_ == b.dt_
+    assert a.n_stitched_ == kw["n_stitched"]
+
+
+def test_fit_recordings_n_stitched_is_for_that_fit_only(recset):
+    kw = ClosedLoopSegmenter._get_test_params()
+    seg = ClosedLoopSegmenter(**kw)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        seg.fit_recordings(recset, [0, 1, 2], n_stitched=kw["n_stitched"] + 4)
+    assert seg.n_stitched == kw["n_stitched"] and seg.n_stitched_ == kw["n_stitched"] + 4
+    assert not hasattr(seg, "_n_stitched_override")
+    with pytest.raises(ValueError, match="n_stitched must be an integer >= 4"):
+        seg.fit_recordings(recset, [0, 1, 2], n_stitched=2)
 
 
 @pytest.mark.parametrize(

@@ -149,9 +149,10 @@ class ClosedLoopSegmenter(Segmenter):
         em, det = self._stages()
         em.fit(X, dt=dt)
         lib = em.to_library(n_demos=int(self.library_demos), seed=int(self.seed))
-        half = int(self.n_stitched) // 2
+        n_tasks = int(getattr(self, "_n_stitched_override", self.n_stitched))
+        half = n_tasks // 2
         parts = []
-        for i, (regime, n) in enumerate((("rest", half), ("blend", int(self.n_stitched) - half))):
+        for i, (regime, n) in enumerate((("rest", half), ("blend", n_tasks - half))):
             cfg = StitchConfig(regime=regime)  # at the library's rate: the data's
             parts.append(stitch(lib, n, seed=1000 + 2 * int(self.seed) + i, config=cfg))
         tasks = SegmentationDataset.concatenate(parts)
@@ -159,6 +160,7 @@ class ClosedLoopSegmenter(Segmenter):
         self.em_segmenter = em
         self.detector_ = det
         self.n_primitives_ = int(em.n_primitives_)
+        self.n_stitched_ = n_tasks
         self.stitched_dt_ = None if tasks.dt is None else float(tasks.dt)
         # the detector's F on its held-out stitched tasks: the synthetic side of
         # the synthetic-to-real gap that benchmarks.compare reports
@@ -171,11 +173,19 @@ class ClosedLoopSegmenter(Segmenter):
         The recordings are brought to the movement's rate as for any
         unsupervised segmenter (estimated without the labels), then fitted
         as by :meth:`fit`. ``unlabelled`` changes nothing (no label is ever
-        read); ``n_stitched`` overrides the setting of that name.
+        read); ``n_stitched`` overrides the setting of that name for this fit
+        only (the setting is left as it was; ``n_stitched_`` records the
+        number used).
         """
-        if n_stitched is not None:
-            self.n_stitched = int(n_stitched)
-        return super().fit_recordings(recordings, indices, dt, unlabelled=True)
+        if n_stitched is None:
+            return super().fit_recordings(recordings, indices, dt, unlabelled=True)
+        if isinstance(n_stitched, bool) or int(n_stitched) != n_stitched or n_stitched < 4:
+            raise ValueError(f"n_stitched must be an integer >= 4; got {n_stitched!r}")
+        self._n_stitched_override = int(n_stitched)
+        try:
+            return super().fit_recordings(recordings, indices, dt, unlabelled=True)
+        finally:
+            del self._n_stitched_override
 
     # ------------------------------------------------------------ predict
     def _check_detector(self):
