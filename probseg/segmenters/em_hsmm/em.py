@@ -525,6 +525,23 @@ def merge_pair(params: HSMMParams, acc: Accumulator, a: int, b: int, priors: Pri
     return p.subset(keep)
 
 
+def segmentation_lattice(X, boundaries) -> tuple[Lattice, list[list[int]]]:
+    """A lattice whose only cuts are ``boundaries`` (no duration limits), and each path.
+
+    Every segment of the given segmentation is one lattice segment; ``paths[n]``
+    lists trajectory ``n``'s segment ids in order.
+    """
+    from .lattice import build_lattice
+
+    lengths = [len(x) for x in X]
+    lat = build_lattice([np.asarray(b) for b in boundaries], lengths, 1, 10**9, 1)
+    paths = [
+        [int(lat.seg_index[n, j, 0]) for j in range(1, int(lat.n_last[n]) + 1)]
+        for n in range(lat.n_traj)
+    ]
+    return lat, paths
+
+
 def init_from_labels(X, boundaries, labels, k: int, priors: Priors) -> HSMMParams:
     """Parameters from labelled segmentations: one primitive per label (a hard M-step).
 
@@ -547,15 +564,8 @@ def init_from_labels(X, boundaries, labels, k: int, priors: Priors) -> HSMMParam
     priors : Priors
         Its ``n_basis`` and ``width`` set the basis.
     """
-    from .lattice import build_lattice
-
-    lengths = [len(x) for x in X]
-    lat = build_lattice([np.asarray(b) for b in boundaries], lengths, 1, 10**9, 1)
+    lat, paths = segmentation_lattice(X, boundaries)
     stats = SegmentStats(X, lat, priors.n_basis, priors.width)
-    paths = [
-        [int(lat.seg_index[n, j, 0]) for j in range(1, int(lat.n_last[n]) + 1)]
-        for n in range(lat.n_traj)
-    ]
     for n, (q, lab) in enumerate(zip(paths, labels, strict=True)):
         if len(q) != len(lab):
             raise ValueError(

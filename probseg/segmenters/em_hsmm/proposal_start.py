@@ -40,7 +40,6 @@ from __future__ import annotations
 import numpy as np
 
 from . import em
-from .lattice import build_lattice
 from .scoring import SegmentStats
 
 #: number of start sizes: ``init_primitives``, its half, its quarter, ...
@@ -177,11 +176,7 @@ def initial_from_segmentation(
                 f"init='proposal': the proposed boundaries of trajectory {n} are not sorted "
                 f"interior samples of its {t} samples"
             )
-    lat = build_lattice([np.asarray(b) for b in boundaries], lengths, 1, 10**9, 1)
-    paths = [
-        [int(lat.seg_index[n, j, 0]) for j in range(1, int(lat.n_last[n]) + 1)]
-        for n in range(lat.n_traj)
-    ]
+    lat, paths = em.segmentation_lattice(X, boundaries)
     ids = np.array([s for q in paths for s in q], dtype=np.int64)
     if exact_k and len(ids) < 2 * k:
         raise ValueError(
