@@ -183,3 +183,12 @@ def test_start_features_add_the_displacement_and_best_kmeans_has_least_inertia()
     again = np.random.default_rng(0)
     singles = [inertia(em.kmeans(feats, 6, again), feats) for _ in range(10)]
     assert inertia(best, feats) == pytest.approx(min(singles))
+
+
+def test_the_pyro_route_refuses_the_proposal_start():
+    x = [np.cumsum(np.random.default_rng(0).standard_normal((80, 2)), axis=0)]
+    seg = EMHSMMSegmenter(
+        init="proposal", candidates="pretrained", engine="pyro", duration="gamma", n_primitives=2
+    )
+    with pytest.raises(ValueError, match="init='proposal' run on engine='closed_form' only"):
+        seg.fit(x, dt=0.01)

@@ -404,8 +404,8 @@ def check_settings(seg) -> None:
     if seg.n_primitives is None or seg.init != "kmeans":
         raise ValueError(
             "engine='pyro' fits a fixed number of primitives from the k-means start: set "
-            "n_primitives and init='kmeans' (the BIC search over the number of primitives "
-            "and init='labels' run on engine='closed_form' only)"
+            "n_primitives and init='kmeans' (the BIC search over the number of primitives, "
+            "init='labels' and init='proposal' run on engine='closed_form' only)"
         )
 
 
