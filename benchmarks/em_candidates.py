@@ -178,14 +178,14 @@ def run(args, out=print) -> list[dict]:
             rows.append({"regime": regime, "part": "neural", "F": f.f, "fit_s": fit_s})
             bar.update()
             out(f"(a) lattice recall within ±{MARGIN_S} s on the test tasks")
-            out(f"{'source':<12} {'recall':>7} {'cand/s':>7}")
+            out(f"{'source':<16} {'recall':>7} {'cand/s':>7}")
             for source in SOURCES:
                 if source in SAME_LATTICE:
                     continue
                 src = sources_for(_settings(source, model_path), test.dt)
                 cuts = src.cuts(test.trajectories("cartesian"), test.dt)
                 rec, per_s = lattice_recall(cuts, test, margin)
-                out(f"{source:<12} {rec:>7.3f} {per_s:>7.2f}")
+                out(f"{source:<16} {rec:>7.3f} {per_s:>7.2f}")
                 rows.append(
                     {
                         "regime": regime,
@@ -197,7 +197,7 @@ def run(args, out=print) -> list[dict]:
                 )
                 bar.update()
             out(f"(b) EM on {min(args.em_train, len(train))} training tasks: {em_extra}")
-            out(f"{'source':<12} {'F@0.1s':>7} {'F@0.5s':>7} {'K':>3} {'fit_s':>7}")
+            out(f"{'source':<16} {'F@0.1s':>7} {'F@0.5s':>7} {'K':>3} {'fit_s':>7}")
             sub = train[: min(args.em_train, len(train))]
             for source in em_sources:
                 seg = EMHSMMSegmenter(**{**_settings(source, model_path), **em_extra})
@@ -210,7 +210,7 @@ def run(args, out=print) -> list[dict]:
                 f1 = f_score(test.boundaries, pred, margin_s=MARGIN_S, dt=test.dt).f
                 f5 = f_score(test.boundaries, pred, margin_s=0.5, dt=test.dt).f
                 k = int(seg.n_primitives_)
-                out(f"{source:<12} {f1:>7.3f} {f5:>7.3f} {k:>3} {fit_s:>7.1f}")
+                out(f"{source:<16} {f1:>7.3f} {f5:>7.3f} {k:>3} {fit_s:>7.1f}")
                 rows.append(
                     {
                         "regime": regime,
