@@ -85,24 +85,21 @@ def run_one(job) -> dict:
     pseudo = ctx["labelled"] is not None and bool(ctx["labelled"].get("pseudo"))
     proposed = ctx["labelled"]["boundaries"] if pseudo else None
 
-    def starts(Xs, bounds, k, exact=False):
-        """One start per restart from the proposed segmentation (``init="proposal"``)."""
-        return [
+    def proposal_starts(Xs, bounds, sizes, exact=False):
+        """Starts from the proposed segmentation (``init="proposal"``): per restart and size.
+
+        Returns the starts and the restart generator of each (for its search).
+        """
+        init = [
             proposal_start.initial_from_segmentation(
                 Xs, bounds, k, priors, 16, ctx["scale"], rng, exact_k=exact
             )
             for rng in rngs
-        ]
-
-    def grid_starts(Xs, bounds):
-        """Starts at every size of the proposal grid, each restart's generator per size."""
-        sizes = proposal_start.start_sizes(int(seg.init_primitives))
-        init = [
-            proposal_start.initial_from_segmentation(Xs, bounds, k, priors, 16, ctx["scale"], rng)
-            for rng in rngs
             for k in sizes
         ]
         return init, [rng for rng in rngs for _ in sizes]
+
+    sizes = proposal_start.start_sizes(int(seg.init_primitives))
 
     if ctx["labelled"] is not None and not pseudo:
         cfg = {
@@ -129,7 +126,7 @@ def run_one(job) -> dict:
         )
         sub = _subsample(len(X), seg.search_trajectories, int(seg.seed))
         if sub is None:
-            init, rr = grid_starts(X, proposed) if pseudo else (None, rngs)
+            init, rr = proposal_starts(X, proposed, sizes) if pseudo else (None, rngs)
             res, score, lattice, _ = search.select_model(
                 X, lattice, stats, priors, cfg, ctx["scale"], rr, n_obs, log,
                 rebuilder(X, cuts, lattice), initial=init,
@@ -143,7 +140,8 @@ def run_one(job) -> dict:
             stats_s = SegmentStats(Xs, lat_s, b, None)
             n_obs_s = int(sum(len(x) for x in Xs))
             # the final run on the subsample only ranks the basis sizes: loose tolerance
-            init, rr = grid_starts(Xs, [proposed[i] for i in sub]) if pseudo else (None, rngs)
+            sub_bounds = None if not pseudo else [proposed[i] for i in sub]
+            init, rr = proposal_starts(Xs, sub_bounds, sizes) if pseudo else (None, rngs)
             res_s, score_s, lat_s, _ = search.select_model(
                 Xs, lat_s, stats_s, priors, cfg, ctx["scale"], rr, n_obs_s, log,
                 rebuilder(Xs, cs, lat_s), final_tol=10.0 * float(seg.tol), initial=init,
@@ -156,7 +154,8 @@ def run_one(job) -> dict:
             return out
     else:
         best = None
-        first = starts(X, proposed, int(seg.n_primitives), exact=True) if pseudo else None
+        k = int(seg.n_primitives)
+        first = proposal_starts(X, proposed, [k], exact=True)[0] if pseudo else None
         for r, rng in enumerate(rngs):
             if pseudo:
                 p0 = first[r]
