@@ -33,6 +33,10 @@ blended boundaries, where the speed does not drop), the exact E-step over
 the lattice then moves them to where the library explains the movement
 best; the detector alone does not know the primitives, and EM alone, from
 k-means of every lattice segment, converges to cuts at the speed minima.
+The start is only as good as the detector: on blended sandwich tasks the
+shipped detector (whose training corpus holds such tasks) lifts F@0.1 s from
+0.01 to 0.95, one trained without the built-in scenes to 0.06 only
+(``docs/measured/em-hsmm``).
 """
 
 from __future__ import annotations
