@@ -100,17 +100,17 @@ def test_an_extrapolated_library_that_cannot_be_scored_is_refused(toy_tasks, mon
     X, dt = toy_tasks
     plain = _fit(X, dt, False, n_iter=40, tol=1e-8)
     real = em.e_step
-    relaxed = set()
+    relaxed = []  # the proposed libraries themselves (kept alive: ids are reused)
 
     def fake_relaxed(params, new, eta, priors):
         out = em.HSMMParams(
             new.mu, new.sigma, new.noise, new.log_pi, new.log_a, new.dur_mean, new.dur_std
         )
-        relaxed.add(id(out))
+        relaxed.append(out)
         return out
 
     def e_step(stats, lattice, params, *a, **k):
-        if id(params) in relaxed:
+        if any(params is r for r in relaxed):
             raise np.linalg.LinAlgError("the posterior precision of the weights is not PD")
         return real(stats, lattice, params, *a, **k)
 

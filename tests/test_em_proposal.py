@@ -123,7 +123,7 @@ def test_proposal_start_segments_blended_tasks_and_reads_no_label(blend_tasks, t
     f = f_score(test.boundaries, seg.predict(test), margin_s=0.1, dt=test.dt)
     base = _fit(EMHSMMSegmenter(**SMALL), train)
     f0 = f_score(test.boundaries, base.predict(test), margin_s=0.1, dt=test.dt)
-    # the blend regime: the speed does not drop at a boundary (k-means start: F 0.10, this start 0.91)
+    # blend: the speed does not drop at a boundary (k-means start: F 0.10, this start 0.91)
     assert f.f >= 0.85, f
     assert f.f >= f0.f + 0.5, (f.f, f0.f)
     assert seg.label_names_ is None and seg.proposal_model_ is not None
