@@ -440,6 +440,15 @@ class CandidateSources:
             out.append(proba_peaks(proba, self.proposal_threshold))
         return out
 
+    def candidate_columns(self, X: list) -> list:
+        """The columns of every trajectory that give the candidates (``columns``, or all)."""
+        c = self.columns
+        if c is not None and c > X[0].shape[1]:
+            raise ValueError(
+                f"candidate_columns={c} but the trajectories have {X[0].shape[1]} columns"
+            )
+        return [x if c is None else x[:, :c] for x in X]
+
     def cuts(self, X: list, dt: float | None = None, forced: list | None = None) -> list:
         """Candidate cuts of every trajectory of ``X`` (list of ``(T, D)`` arrays).
 
@@ -447,12 +456,7 @@ class CandidateSources:
         ``predict_proba``); ``forced`` one array of cuts per trajectory that
         must be on the lattice.
         """
-        c = self.columns
-        if c is not None and c > X[0].shape[1]:
-            raise ValueError(
-                f"candidate_columns={c} but the trajectories have {X[0].shape[1]} columns"
-            )
-        Xc = [x if c is None else x[:, :c] for x in X]
+        Xc = self.candidate_columns(X)
         probas = [None] * len(Xc)
         if self.proposal is not None:
             seg = self.proposal

@@ -389,6 +389,14 @@ def run_em(
 
 
 # ------------------------------------------------------------ initialisation
+def compact_labels(labels: np.ndarray, k: int) -> tuple[np.ndarray, int]:
+    """Labels ``0..k-1`` renumbered ``0..m-1`` over the ``m`` groups that occur, and ``m``."""
+    used = np.unique(labels)
+    remap = np.full(k, -1)
+    remap[used] = np.arange(len(used))
+    return remap[labels], len(used)
+
+
 def kmeans(features: np.ndarray, k: int, rng: np.random.Generator, n_iter: int = 50):
     """Lloyd's k-means with k-means++ seeding; returns labels, shape (n,)."""
     n = len(features)

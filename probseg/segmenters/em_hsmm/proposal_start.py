@@ -91,11 +91,7 @@ def proposed_cuts(sources, X: list, dt) -> tuple[list, dict]:
     """
     from .supervision import forced_cuts
 
-    c = sources.columns
-    if c is not None and c > X[0].shape[1]:
-        raise ValueError(f"candidate_columns={c} but the trajectories have {X[0].shape[1]} columns")
-    Xc = [x if c is None else x[:, :c] for x in X]
-    bounds = proposed_boundaries(sources.proposal, Xc, dt)
+    bounds = proposed_boundaries(sources.proposal, sources.candidate_columns(X), dt)
     forced = forced_cuts(bounds, [len(x) for x in X], int(sources.spacing))
     return sources.cuts(X, dt, forced), {"boundaries": bounds, "pseudo": True}
 
@@ -192,10 +188,7 @@ def initial_from_segmentation(
     feats = start_features(X, lat, ids, n_phase, scale)
     lab = best_kmeans(feats, k, rng)
     if not exact_k:
-        used = np.unique(lab)
-        remap = np.full(k, -1)
-        remap[used] = np.arange(len(used))
-        lab, k = remap[lab], len(used)
+        lab, k = em.compact_labels(lab, k)
     labels, i = [], 0
     for q in paths:
         labels.append([int(v) for v in lab[i : i + len(q)]])

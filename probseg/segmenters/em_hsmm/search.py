@@ -133,11 +133,9 @@ def initial_library(
         k = max(1, len(edges) // 2)
     feats = em.segment_features(X, lattice, edges, n_phase, scale)
     labels = em.kmeans(feats, k, rng)
-    used = np.unique(labels)
-    remap = np.full(k, -1)
-    remap[used] = np.arange(len(used))
-    k_used = k if exact_k else len(used)
-    labels = labels if exact_k else remap[labels]
+    k_used = k
+    if not exact_k:
+        labels, k_used = em.compact_labels(labels, k)
     return em.init_params(
         stats, [[int(e)] for e in edges], [[int(lab)] for lab in labels], k_used, priors
     )
