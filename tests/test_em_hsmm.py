@@ -319,6 +319,40 @@ def test_model_selection_starts_overcomplete_and_keeps_the_best_bic(learned):
     assert search.n_parameters(k, d, b) == k * (2 * d * b + 2) + k * (k - 1) + k - 1
 
 
+def test_bic_counts_the_covariance_as_asked():
+    k, d, b, lam = 3, 2, 5, 2.0
+    db = d * b
+    counts = np.array([4.0, 10.0, 0.5])
+    diag = search.n_parameters(k, d, b)
+    full = search.n_parameters(k, d, b, covariance="full")
+    assert full == diag + k * db * (db - 1) / 2
+    # effective: every covariance entry weighted by n_k / (n_k + lambda), written out
+    share = counts / (counts + lam)
+    expect = k * db + np.sum(share) * db * (db + 1) / 2 + 2 * k + k * (k - 1) + (k - 1)
+    eff = search.n_parameters(k, d, b, covariance="effective", counts=counts, cov_strength=lam)
+    assert eff == pytest.approx(expect, rel=1e-12)
+    # no prior: the effective count is the full count; a strong prior pulls it under it
+    free = search.n_parameters(k, d, b, covariance="effective", counts=counts, cov_strength=0.0)
+    assert free == pytest.approx(full)
+    assert eff < full
+    with pytest.raises(ValueError, match="covariance must be one of"):
+        search.n_parameters(k, d, b, covariance="dense")
+    with pytest.raises(ValueError, match="needs the expected count of every primitive"):
+        search.n_parameters(k, d, b, covariance="effective", counts=counts[:2])
+
+
+def test_a_larger_covariance_count_asks_more_evidence(pause_data, learned):
+    seg = EMHSMMSegmenter(**{**FAST, "bic_covariance": "full"}).fit(pause_data[0])
+    assert seg.n_primitives_ <= learned.n_primitives_
+    # the BIC it reports is the full count's, recomputed from the fitted model
+    d, b = seg.mu_.shape[1] // seg.n_basis_, seg.n_basis_
+    n_seg = seg.counts_.sum()
+    n_par = search.n_parameters(seg.n_primitives_, d, b, covariance="full")
+    assert seg.bic_ == pytest.approx(seg.log_likelihood_ - 0.5 * n_par * np.log(n_seg), rel=1e-9)
+    with pytest.raises(ValueError, match="bic_covariance must be one of"):
+        EMHSMMSegmenter(bic_covariance="dense").fit(pause_data[0])
+
+
 def test_every_basis_size_searched_on_request(pause_data, learned):
     seg = EMHSMMSegmenter(**{**FAST, "basis_search": "each"}).fit(pause_data[0])
     log = seg.search_log_

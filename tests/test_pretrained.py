@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from benchmarks import pretrain
+from probseg.metrics import f_score
 from probseg.segmenters.base import get_segmenter
 from probseg.segmenters.neural import (
     FEATURE_SETS,
@@ -17,6 +18,8 @@ from probseg.segmenters.neural import (
     n_features,
 )
 from probseg.segmenters.neural.general import pretrained_path
+from probseg.segmenters.neural.training import tune_decision
+from probseg.signal import peaks_to_boundaries
 
 DT = 0.02
 
@@ -193,6 +196,43 @@ def test_zero_shot_segmenter_is_the_pretrained_detector():
     assert zs.n_dofs_ == 4 and not zs.has_labels
     with pytest.raises(ValueError, match="4 DoFs"):
         zs.predict([_trajectory(d=2)], dt=DT)
+
+
+def test_segment_scale_decision_reaches_the_labels_granularity():
+    # each labelled boundary (every 100 steps) has a peak of 0.9 with two of 0.8 at 20
+    # steps either side, as a detector fires on the movements around an activity change
+    t, margin = 400, 5
+    truth = np.array([100, 200, 300])
+    p = np.zeros(t)
+    p[np.concatenate([truth - 20, truth + 20])] = 0.8
+    p[truth] = 0.9
+    # the margin-scale grid (distances up to 3 margins = 15, thresholds up to 0.7) keeps
+    # the side peaks: P 1/3, R 1
+    th, md, f = tune_decision([p], [truth], margin)
+    assert f == pytest.approx(0.5)
+    # at the scale of the labelled segments (median 100: distances 25, 50, 75) they go
+    th_s, md_s, f_s = tune_decision([p], [truth], margin, segment_scale=True)
+    assert f_s == pytest.approx(1.0) and md_s in (25, 50, 75)
+    np.testing.assert_array_equal(peaks_to_boundaries(p, th_s, md_s), truth)
+
+
+def test_calibrated_segmenter_keeps_the_weights_and_chooses_its_decision():
+    X, B = _tasks(6, seed=3)
+    X = [x[:, :1].repeat(2, axis=1) + 0.0 for x in X]  # two channels each
+    cal = get_segmenter("neural_calibrated", threads=1).fit(X, B, dt=DT)
+    ref = NeuralSegmenter.pretrained(threads=1)
+    # the shipped weights, untouched
+    np.testing.assert_array_equal(cal.predict_proba(X, dt=DT)[0], ref.predict_proba(X, dt=DT)[0])
+    # the decision is the one calibrate chooses at the scale of the segments
+    ref._fitted_on(X, DT)
+    ref.calibrate(X, B, dt=DT, segment_scale=True)
+    assert (cal.threshold_, cal.min_distance_) == (ref.threshold_, ref.min_distance_)
+    # the shipped decision is on its grid: calibrated F on the data is at least zero-shot's
+    zs = get_segmenter("neural_pretrained", threads=1).fit(X, dt=DT)
+    assert cal.calibration_f_ >= f_score(B, zs.predict(X, dt=DT), margin=cal.margin_samples_).f
+    assert cal.margin_samples_ == 12  # 0.25 s at the model's 0.02 s
+    with pytest.raises(ValueError, match="needs boundaries"):
+        get_segmenter("neural_calibrated", threads=1).fit(X, dt=DT)
 
 
 # ---------------------------------------------------------- the training script

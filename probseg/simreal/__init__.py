@@ -41,6 +41,13 @@ the augmentations that cover what the library cannot:
     offset is a fraction of every column's spread
     (:meth:`AugmentConfig.for_space`).
 
+``splice``
+    Half of the tasks (:data:`~probseg.simreal.splice.SPLICE_SHARE`) made of
+    the training recordings' own labelled segments in new orders, at new
+    tempi, joined continuously in position and velocity
+    (:mod:`.splice`): for segments that are many movements each (a
+    person's activities, repeated strokes), which a ProMP averages away.
+
 Any recordings go through: Cartesian positions (then, with
 ``position_columns``, extra signals such as a force) or joint angles with or
 without a robot. The tasks are stitched in the recordings' own space, with
@@ -49,13 +56,14 @@ no forward kinematics.
 Modules: :mod:`.statistics` measures what the options use
 (:func:`recording_statistics`); :mod:`.library` builds the fold's primitive
 library; :mod:`.tasks` plans (:class:`RecordingPlanner`) and renders
-the tasks (:func:`stitch_like`); :mod:`.augment` changes any labelled
-trajectory (also the recordings themselves, when a detector is fine-tuned on
-them).
+the tasks (:func:`stitch_like`); :mod:`.splice` joins the recordings' own
+segments (``splice``); :mod:`.augment` changes any labelled trajectory (also
+the recordings themselves, when a detector is fine-tuned on them).
 """
 
 from .augment import RELATIVE_OFFSET, SPATIAL_SPACES, AugmentConfig, augment
 from .library import AUTO_BASIS_RANGE, AUTO_SAMPLES_PER_BASIS, auto_n_basis, fold_library
+from .splice import JUNCTION_S, SPLICE_SHARE, junction, splice_tasks
 from .statistics import (
     RecordingStatistics,
     log_normal,
@@ -79,6 +87,8 @@ __all__ = [
     "RELATIVE_OFFSET",
     "SPATIAL_SPACES",
     "STITCH_OPTIONS",
+    "JUNCTION_S",
+    "SPLICE_SHARE",
     "AugmentConfig",
     "RecordingPlanner",
     "RecordingStatistics",
@@ -87,11 +97,13 @@ __all__ = [
     "augment",
     "auto_n_basis",
     "fold_library",
+    "junction",
     "log_normal",
     "moving_durations",
     "parse_options",
     "recording_statistics",
     "rest_mask",
+    "splice_tasks",
     "stitch_like",
     "trim_rests",
 ]

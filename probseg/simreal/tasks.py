@@ -20,6 +20,7 @@ from ..planning import EndpointLaws, plan_sequence
 from ..stitch import Renderer, StitchConfig, stitch
 from .augment import AugmentConfig, augment
 from .library import fold_library
+from .splice import SPLICE_SHARE, splice_tasks
 from .statistics import RecordingStatistics, log_normal, moving_durations, recording_statistics
 
 __all__ = [
@@ -35,7 +36,7 @@ __all__ = [
 ]
 
 #: options of :func:`stitch_like` (see the package docstring)
-STITCH_OPTIONS = ("stats", "template", "smooth", "rest", "augment")
+STITCH_OPTIONS = ("stats", "template", "smooth", "rest", "augment", "splice")
 
 #: ``stats``: a drawn segment is at most this many times the longest segment of
 #: its label in the recordings (a label that is long in one place and a few
@@ -245,7 +246,11 @@ def stitch_like(
     )
     rng = np.random.default_rng(np.random.SeedSequence([int(seed), 7]))
     notes = []
-    if "stats" in opts:
+    n_splice = int(round(SPLICE_SHARE * int(n_tasks))) if "splice" in opts else 0
+    n_promp = int(n_tasks) - n_splice
+    if n_promp == 0:
+        X, B, L = [], [], []
+    elif "stats" in opts:
         planner = RecordingPlanner(
             lib,
             stats.sequences,
@@ -257,17 +262,21 @@ def stitch_like(
         renderer = Renderer(lib, StitchConfig(regime="rest").validate(lib))
         plan_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 11]))
         X, B, L = [], [], []
-        for _ in range(int(n_tasks)):
+        for _ in range(n_promp):
             tasks, bounds, labels = renderer.render([planner.plan(plan_rng)], plan_rng)
             # the recordings' own space: no kinematics (a float64 copy)
             X.append(np.array(tasks[0], dtype=np.float64))
             B.append(bounds[0])
             L.append(labels[0])
     else:
-        ds = stitch(lib, int(n_tasks), seed=int(seed), config=StitchConfig(regime="rest"))
+        ds = stitch(lib, n_promp, seed=int(seed), config=StitchConfig(regime="rest"))
         X = [np.asarray(x, dtype=np.float64) for x in ds.trajectories(lib.space)]
         B = [np.asarray(b, dtype=np.int64) for b in ds.boundaries]
         L = [list(lab) for lab in ds.labels]
+    if n_splice:
+        splice_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 13]))
+        Xs, Bs, Ls = splice_tasks(recordings, idx, n_splice, splice_rng, dt)
+        X, B, L = X + Xs, B + Bs, L + Ls
     if "rest" in opts:
         X, B = add_rests(X, B, stats, rng)
     if "augment" in opts:

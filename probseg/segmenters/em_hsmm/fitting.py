@@ -107,6 +107,7 @@ def run_one(job) -> dict:
             "tol": float(seg.tol),
             "n_obs": n_obs,
             "accelerate": bool(seg.accelerate),
+            "criterion": _criterion(seg, priors),
         }
         res, score, lattice, rec = supervision.refine_from_labels(
             X, lattice, stats, priors, ctx["labelled"], cfg, rebuilder(X, cuts, lattice)
@@ -123,6 +124,7 @@ def run_one(job) -> dict:
             max_moves=int(seg.max_moves),
             transitions=bool(seg.transitions),
             accelerate=bool(seg.accelerate),
+            covariance=str(seg.bic_covariance),
         )
         sub = _subsample(len(X), seg.search_trajectories, int(seg.seed))
         if sub is None:
@@ -184,7 +186,7 @@ def run_one(job) -> dict:
                 n_obs,
                 accelerate=bool(seg.accelerate),
             )
-            score = search.bic(res, d, b, bool(seg.transitions))
+            score = search.bic(res, d, b, *_criterion(seg, priors))
             log.append({**search._record("fixed", res, score, accepted=False), "restart": r})
             if best is None or score > best[1]:
                 best = (res, score, len(log) - 1)
@@ -215,7 +217,7 @@ def refine_all(job, out: dict) -> dict:
         ctx["n_obs"],
         accelerate=bool(seg.accelerate),
     )
-    score = search.bic(res, X[0].shape[1], b, bool(seg.transitions))
+    score = search.bic(res, X[0].shape[1], b, *_criterion(seg, priors))
     log = list(out["log"])
     log.append({**search._record("all trajectories", res, score, True), "restart": -1})
     return _result(res, score, lattice, b, log)
@@ -226,6 +228,11 @@ def _segmenter(cls, params: dict, ctx: dict):
     seg = cls(**params)
     seg.smooth_, seg.spacing_ = ctx["smooth"], ctx["spacing"]
     return seg
+
+
+def _criterion(seg, priors: em.Priors) -> tuple:
+    """``transitions, covariance, cov_strength`` of :func:`.search.bic` for ``seg``'s settings."""
+    return bool(seg.transitions), str(seg.bic_covariance), float(priors.cov_strength)
 
 
 def _priors(seg, var, b: int) -> em.Priors:
@@ -301,7 +308,7 @@ def transfer(job, out: dict) -> dict:
             n_obs,
             accelerate=bool(seg.accelerate),
         )
-    score = search.bic(res, stats.n_dofs, b, bool(seg.transitions))
+    score = search.bic(res, stats.n_dofs, b, *_criterion(seg, priors))
     rec = {**search._record(f"from n_basis={out['n_basis']}", res, score, True), "restart": -1}
     if sub is not None:
         rec["trajectories"] = len(sub)

@@ -374,13 +374,16 @@ def _tensors(d: dict, tt) -> dict:
     return {k: torch.as_tensor(np.asarray(v), **tt) for k, v in d.items()}
 
 
-def bic(fit: MAPFit, d: int, b: int, transitions: bool) -> float:
+def bic(
+    fit: MAPFit, d: int, b: int, transitions: bool, covariance: str = "diagonal", lam: float = 0.0
+) -> float:
     """The BIC of :func:`.search.bic`, the duration and emission counted by their values' sizes."""
     k = fit.params.n_primitives
     extra = sum(np.size(v) for v in fit.sites["samples"].values())
     extra += sum(np.size(v) for v in fit.sites["params"].values())
     n_seg = max(float(fit.gamma.sum()), 2.0)
-    return search.bic(fit, d, b, transitions) - 0.5 * (extra - 2 * k) * np.log(n_seg)
+    base = search.bic(fit, d, b, transitions, covariance, lam)
+    return base - 0.5 * (extra - 2 * k) * np.log(n_seg)
 
 
 # ------------------------------------------------------------ the segmenter
@@ -453,7 +456,7 @@ def run_one(seg, X, ctx, b: int, lattice, stats, priors) -> dict:
             X, lattice, stats, priors, k, int(seg.init_trajectories), 16, ctx["scale"], rng, True
         )  # without transitions, the model ignores p0's A
         fit = fit_segmenter_model(seg, X, lattice, stats, priors, p0, n_obs)
-        score = bic(fit, d, b, bool(seg.transitions))
+        score = bic(fit, d, b, bool(seg.transitions), str(seg.bic_covariance), priors.cov_strength)
         log.append({**search._record("pyro", fit, score, False), "restart": r, "n_basis": b})
         if best is None or score > best[1]:
             best = (fit, score, len(log) - 1)

@@ -30,11 +30,17 @@ The number of primitives ``K`` is chosen by the model, not given by the user:
 
    ``BIC = log p(X | theta) - n_params / 2 * log(n_segments)``,
 
-   with, per primitive, ``D * B`` mean weights, ``D * B`` weight variances (the
-   covariances' off-diagonal terms are shrunk by the prior and not counted),
-   two duration parameters and ``K - 1`` transition probabilities, plus
-   ``K - 1`` first-primitive probabilities; ``n_segments`` is the expected
-   number of segments. An accepted model is run to convergence (at ten times
+   with, per primitive, ``D * B`` mean weights, the weight covariance (see
+   below), two duration parameters and ``K - 1`` transition probabilities,
+   plus ``K - 1`` first-primitive probabilities; ``n_segments`` is the
+   expected number of segments. The covariance is counted by
+   ``covariance``: ``"diagonal"`` (default) counts its ``D * B`` variances
+   only; ``"full"`` all ``D * B (D * B + 1) / 2`` entries; ``"effective"``
+   the entries times the share ``n_k / (n_k + lambda)`` that primitive
+   ``k``'s ``n_k`` expected segments hold against the prior's ``lambda``
+   pseudo-segments (the degrees of freedom of the shrinkage estimate, whose
+   every entry is the sample scatter scaled by ``n_k / (n_k + lambda)``
+   plus the prior's share). An accepted model is run to convergence (at ten times
    the tolerance ``tol``, as are the runs of the search) before the next
    proposals; the search stops when no proposal of a round is accepted or
    after ``max_moves`` proposals.
@@ -82,20 +88,63 @@ class SearchSettings:
     n_phase: int = 16
     transitions: bool = True
     start_iter: int | None = 30
+    #: how the BIC counts the weight covariances (see :func:`n_parameters`)
+    covariance: str = "diagonal"
 
 
-def n_parameters(k: int, d: int, b: int, transitions: bool = True) -> int:
-    """Free parameters counted by the BIC (see the module docstring)."""
-    per = 2 * d * b + 2
+#: the ways :func:`n_parameters` counts a weight covariance
+COVARIANCE_COUNTS = ("diagonal", "effective", "full")
+
+
+def n_parameters(
+    k: int,
+    d: int,
+    b: int,
+    transitions: bool = True,
+    covariance: str = "diagonal",
+    counts=None,
+    cov_strength: float = 0.0,
+) -> float:
+    """Free parameters counted by the BIC (see the module docstring).
+
+    ``covariance="effective"`` needs ``counts`` (expected segments of each of
+    the ``k`` primitives) and ``cov_strength`` (the prior's ``lambda``); the
+    count is then not an integer.
+    """
+    if covariance not in COVARIANCE_COUNTS:
+        raise ValueError(f"covariance must be one of {COVARIANCE_COUNTS}; got {covariance!r}")
+    db = d * b
+    per = 2 * db + 2  # means, variances, two duration parameters
     trans = k * (k - 1) if transitions else 0
-    return k * per + trans + (k - 1)
+    total = float(k * per + trans + (k - 1))
+    off = db * (db - 1) / 2.0  # off-diagonal covariance entries
+    if covariance == "full":
+        total += k * off
+    elif covariance == "effective":
+        if counts is None or len(counts) != k:
+            raise ValueError("covariance='effective' needs the expected count of every primitive")
+        n = np.maximum(np.asarray(counts, dtype=np.float64), 0.0)
+        lam = float(cov_strength)
+        share = n / (n + lam) if lam > 0 else np.ones_like(n)
+        # every entry (variances too) is shrunk by the same share
+        total += float(np.sum(share * (off + db))) - k * db
+    return total
 
 
-def bic(result: em.EMResult, d: int, b: int, transitions: bool = True) -> float:
+def bic(
+    result: em.EMResult,
+    d: int,
+    b: int,
+    transitions: bool = True,
+    covariance: str = "diagonal",
+    cov_strength: float = 0.0,
+) -> float:
     """``log p(X | theta) - n_params / 2 * log(n_segments)`` of an EM result."""
     k = result.params.n_primitives
-    n_seg = max(float(result.acc.count.sum()), 2.0)
-    return result.log_likelihood - 0.5 * n_parameters(k, d, b, transitions) * np.log(n_seg)
+    counts = np.asarray(result.acc.count, dtype=np.float64)
+    n_seg = max(float(counts.sum()), 2.0)
+    n_par = n_parameters(k, d, b, transitions, covariance, counts, cov_strength)
+    return result.log_likelihood - 0.5 * n_par * np.log(n_seg)
 
 
 def initial_library(
@@ -309,7 +358,7 @@ def select_model(
                 res = em.run_em(
                     stats_i, lat_i, res.params, priors, start_iter, loose, n_obs, cfg.min_count
                 )
-        score = bic(res, d, b, cfg.transitions)
+        score = bic(res, d, b, cfg.transitions, cfg.covariance, priors.cov_strength)
         log.append({**_record("start", res, score, accepted=False), "restart": i})
         starts.append((score, res, lat_i, stats_i, rng, len(log) - 1))
     best = int(np.argmax([st[0] for st in starts]))
@@ -324,14 +373,14 @@ def select_model(
             r = em.run_em(
                 stats, lattice, proposal, priors, cfg.move_iter, loose, n_obs, cfg.min_count
             )
-            score = bic(r, d, b, cfg.transitions)
+            score = bic(r, d, b, cfg.transitions, cfg.covariance, priors.cov_strength)
             accepted = score > cur
             log.append({**_record(name, r, score, accepted), "restart": best})
             if accepted:
                 res = em.run_em(
                     stats, lattice, r.params, priors, cfg.n_iter, loose, n_obs, cfg.min_count
                 )
-                cur = bic(res, d, b, cfg.transitions)
+                cur = bic(res, d, b, cfg.transitions, cfg.covariance, priors.cov_strength)
                 improved = True
                 break
             if trials >= cfg.max_moves:
@@ -340,7 +389,7 @@ def select_model(
     final = em.run_em(
         stats, lattice, res.params, priors, cfg.n_iter, tol, n_obs, accelerate=cfg.accelerate
     )
-    score = bic(final, d, b, cfg.transitions)
+    score = bic(final, d, b, cfg.transitions, cfg.covariance, priors.cov_strength)
     log.append({**_record("final", final, score, accepted=True), "restart": best})
     return final, score, lattice, stats
 

@@ -10,7 +10,7 @@ import numpy as np
 from probseg.promp import ProMP
 from probseg.segmenters.base import Segmenter
 
-from . import em, fitting, proposal_start, supervision, working
+from . import em, fitting, proposal_start, search, supervision, working
 from .candidates import CandidateSources, parse_sources, read_proposal, sources_of
 from .lattice import Lattice, build_lattice
 from .scoring import SegmentStats
@@ -97,6 +97,12 @@ class EMHSMMSegmenter(Segmenter):
     transitions : bool
         Learn a transition matrix (HSMM); False: every segment draws its
         primitive from one categorical distribution.
+    bic_covariance : {"diagonal", "effective", "full"}
+        How the BIC (:mod:`.search`) counts each primitive's weight
+        covariance: its variances only (default), its entries weighted by
+        the share of the primitive's expected segments against the prior's
+        ``cov_prior_strength`` pseudo-segments (their degrees of freedom), or
+        every entry. A larger count asks more evidence for each primitive.
     n_iter : int
         Cap on the EM iterations of one run (Pyro: rounds of 50 L-BFGS steps).
     tol : float
@@ -229,6 +235,7 @@ class EMHSMMSegmenter(Segmenter):
         proposal_threshold: float = 0.05,
         init: str = "kmeans",
         transitions: bool = True,
+        bic_covariance: str = "diagonal",
         n_iter: int = 100,
         tol: float = 1e-5,
         accelerate: bool = True,
@@ -273,6 +280,7 @@ class EMHSMMSegmenter(Segmenter):
         self.proposal_threshold = proposal_threshold
         self.init = init
         self.transitions = transitions
+        self.bic_covariance = bic_covariance
         self.n_iter = n_iter
         self.tol = tol
         self.accelerate = accelerate
@@ -341,6 +349,11 @@ class EMHSMMSegmenter(Segmenter):
             positive_int("search_trajectories", 2)
         if not isinstance(self.accelerate, bool | np.bool_):
             raise ValueError(f"accelerate must be True or False; got {self.accelerate!r}")
+        if self.bic_covariance not in search.COVARIANCE_COUNTS:
+            raise ValueError(
+                f"bic_covariance must be one of {search.COVARIANCE_COUNTS}; "
+                f"got {self.bic_covariance!r}"
+            )
         if self.basis_search not in ("smallest", "each"):
             raise ValueError(
                 f"basis_search must be 'smallest' or 'each'; got {self.basis_search!r}"

@@ -142,7 +142,8 @@ def refine_from_labels(X, lattice, stats, priors, labelled: dict, cfg: dict, reb
         cfg["n_obs"],
         accelerate=bool(cfg.get("accelerate", False)),
     )
-    score = search.bic(res, stats.n_dofs, stats.n_basis, priors.transitions)
+    crit = cfg.get("criterion", (priors.transitions,))
+    score = search.bic(res, stats.n_dofs, stats.n_basis, *crit)
     record = {**search._record("labels", res, score, accepted=True), "restart": 0}
     return res, score, lattice, record
 

@@ -520,12 +520,15 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
             )
         return train_on_recordings(self, recordings, indices, dt, n_stitched)
 
-    def calibrate(self, X, boundaries, dt=None) -> NeuralSegmenter:
+    def calibrate(self, X, boundaries, dt=None, segment_scale: bool = False) -> NeuralSegmenter:
         """Choose the threshold and minimum distance on labelled trajectories.
 
         For real recordings the stitched validation split sets them badly:
         the network's probabilities are lower and wider on real input. The
-        same grid as at fit time is searched (F at ``margin_s``).
+        same grid as at fit time is searched (F at ``margin_s``);
+        ``segment_scale=True`` adds minimum distances at the scale of the
+        labelled segments and lower thresholds
+        (:func:`~probseg.segmenters.neural.training.tune_decision`).
         """
         self._check_fitted()
         X0, _, _, _ = self._unpack(X, dt)
@@ -540,15 +543,15 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
             ]
         _, Bm = self._at_model_rate(Xc, bounds, dt_used)
         self.threshold_, self.min_distance_, self.calibration_f_ = self._tuned_decision(
-            Xc, dt_used, Bm
+            Xc, dt_used, Bm, segment_scale
         )
         self.calibrated_on_ = f"{len(Xc)} labelled trajectories (calibrate)"
         return self
 
-    def _tuned_decision(self, X, dt, bounds):
+    def _tuned_decision(self, X, dt, bounds, segment_scale: bool = False):
         """Threshold, minimum distance and F of the (averaged) outputs on labelled ``X``."""
         probs = [boundary_proba(o) for o in self._model_logits(X, dt)]
-        return tune_decision(probs, bounds, self.margin_samples_)
+        return tune_decision(probs, bounds, self.margin_samples_, segment_scale)
 
     # ------------------------------------------------------------ predict
     def _network_inputs(self, X, dt):

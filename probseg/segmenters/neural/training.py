@@ -55,11 +55,33 @@ def validation_f(net, feats, bounds, margin, torch, device) -> float:
     return float(f_score(bounds, pred, margin=margin).f)
 
 
-def tune_decision(probs, bounds, margin):
-    """Threshold, minimum distance and F of the best decision on a grid (F at ``margin``)."""
+#: thresholds of :func:`tune_decision`; ``segment_scale`` adds the low ones
+THRESHOLDS = (0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
+LOW_THRESHOLDS = (0.05, 0.1, 0.15)
+#: minimum distances as shares of the median labelled segment (``segment_scale``)
+SEGMENT_SHARES = (0.25, 0.5, 0.75)
+
+
+def tune_decision(probs, bounds, margin, segment_scale: bool = False):
+    """Threshold, minimum distance and F of the best decision on a grid (F at ``margin``).
+
+    The grid: minimum distances of 1/2, 1, 2 and 3 margins, thresholds
+    :data:`THRESHOLDS`. ``segment_scale=True`` (labelled recordings whose
+    segments may be far longer than the margin) adds minimum distances of
+    :data:`SEGMENT_SHARES` of the median labelled segment and the thresholds
+    :data:`LOW_THRESHOLDS`.
+    """
     best = (-1.0, 0.5, margin)
-    for md in sorted({max(1, margin // 2), margin, 2 * margin, 3 * margin}):
-        for th in (0.2, 0.3, 0.4, 0.5, 0.6, 0.7):
+    distances = {max(1, margin // 2), margin, 2 * margin, 3 * margin}
+    thresholds = THRESHOLDS
+    if segment_scale:
+        edges = [np.concatenate([[0], b, [len(p)]]) for p, b in zip(probs, bounds, strict=True)]
+        lengths = [np.diff(e) for e in edges]
+        median = float(np.median(np.concatenate(lengths))) if lengths else 0.0
+        distances |= {max(1, int(round(q * median))) for q in SEGMENT_SHARES}
+        thresholds = LOW_THRESHOLDS + THRESHOLDS
+    for md in sorted(distances):
+        for th in thresholds:
             pred = [peaks_to_boundaries(p, th, md) for p in probs]
             f = float(f_score(bounds, pred, margin=margin).f)
             if f > best[0] + 1e-12:

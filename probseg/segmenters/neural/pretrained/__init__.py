@@ -6,7 +6,11 @@ This package holds the model files of :data:`~..general.PRETRAINED`
 ``"neural_pretrained"``, makes the pretrained detector comparable with the
 others in the benchmarks: its ``fit`` and ``fit_recordings`` learn nothing
 from the data they are given, they load the shipped weights (zero-shot).
-To fine-tune the pretrained detector instead, use
+:class:`CalibratedSegmenter`, registered as ``"neural_calibrated"``, keeps
+the shipped weights too but chooses its decision (threshold and minimum
+distance) on the labelled training data, at the scale of their segments: the
+step between zero-shot and fine-tuning, as cheap as a classic detector's
+penalty search. To fine-tune the pretrained detector instead, use
 ``NeuralSegmenter.pretrained()`` and its ``fit`` / ``fit_recordings``.
 """
 
@@ -17,7 +21,7 @@ from functools import lru_cache
 from ..general import pretrained_path
 from ..segmenter import NeuralSegmenter
 
-__all__ = ["ZeroShotSegmenter"]
+__all__ = ["ZeroShotSegmenter", "CalibratedSegmenter"]
 
 
 @lru_cache(maxsize=4)
@@ -93,3 +97,70 @@ class ZeroShotSegmenter(NeuralSegmenter):
     def predict_labels(self, X, dt=None):
         """Not available: the pretrained network has no label head."""
         raise NotImplementedError(f"{type(self).__name__} has no predict_labels (no label head)")
+
+
+class CalibratedSegmenter(ZeroShotSegmenter):
+    """The pretrained detector ``name`` with its decision chosen on labelled data.
+
+    The network's weights are the shipped ones (nothing is trained); ``fit``
+    chooses the threshold and the minimum distance between boundaries that
+    give the best F at ``margin_s`` on the given trajectories and
+    boundaries, on a grid that reaches the scale of their segments
+    (:meth:`NeuralSegmenter.calibrate` with ``segment_scale=True``). Annotators
+    mark boundaries at their own granularity (every movement, or whole
+    activities); the shipped decision was tuned on the corpus' movements,
+    and this is the one thing that learns which granularity the labels have.
+
+    Parameters
+    ----------
+    name : str
+        Shipped detector (see :data:`~probseg.segmenters.neural.general.PRETRAINED`).
+    margin_s : float
+        Margin in seconds of the F that the decision maximises (in samples
+        when the data have no ``dt``).
+    device : {"cpu", "cuda", "auto"}
+    threads : int or None
+        torch threads (None: leave torch's setting).
+
+    Attributes
+    ----------
+    threshold_, min_distance_ : float, int
+        The chosen decision (minimum distance in steps at the model's rate).
+    calibration_f_ : float
+        F at ``margin_s`` of that decision on the training data.
+    """
+
+    supervised = True
+
+    def __init__(
+        self,
+        name: str = "general",
+        margin_s: float = 0.25,
+        device: str = "cpu",
+        threads: int | None = None,
+    ):
+        super().__init__(name=name, device=device, threads=threads)
+        self.margin_s = margin_s
+
+    def _fit(self, X, boundaries, labels, dt) -> None:
+        """The shipped weights, then the decision chosen on ``X`` and ``boundaries``."""
+        if boundaries is None:
+            raise ValueError(
+                f"{type(self).__name__} needs boundaries: it chooses its decision on them"
+            )
+        super()._fit(X, boundaries, labels, dt)
+        self.margin_samples_ = self._margin()
+        self._fitted_on(X, dt)  # the data's channel count and rate, not the shipped corpus'
+        self.calibrate(X, boundaries, dt=dt, segment_scale=True)
+
+    def fit_recordings(self, recordings, indices=None, dt=None, n_stitched=None, unlabelled=False):
+        """As :meth:`fit` on the recordings at ``indices`` and their boundaries.
+
+        ``unlabelled=True`` is refused: the decision is chosen on the boundaries.
+        """
+        if unlabelled:
+            raise ValueError(
+                f"{type(self).__name__} chooses its decision on labelled boundaries; it cannot "
+                "be fitted with unlabelled=True"
+            )
+        return super().fit_recordings(recordings, indices, dt, n_stitched)
