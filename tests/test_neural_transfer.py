@@ -20,6 +20,7 @@ def test_parse_transfer():
         "smooth",
         "rest",
         "augment",
+        "splice",
         "calibrate",
         "finetune",
         "decode",
