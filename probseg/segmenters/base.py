@@ -84,6 +84,7 @@ FAMILY_GROUP = "probseg.segmenter_families"
 _REGISTRY: dict[str, str] = {
     "neural": "probseg.segmenters.neural:NeuralSegmenter",
     "em_hsmm": "probseg.segmenters.em_hsmm:EMHSMMSegmenter",
+    "em_stationary": "probseg.segmenters.em_hsmm.stationary:StationaryHSMMSegmenter",
     "neural_pretrained": "probseg.segmenters.neural.pretrained:ZeroShotSegmenter",
     "neural_calibrated": "probseg.segmenters.neural.pretrained:CalibratedSegmenter",
     "closed_loop": "probseg.segmenters.closed_loop:ClosedLoopSegmenter",
