@@ -167,7 +167,7 @@ def test_semi_supervised_recovers_planted_activities():
     X, B, L = planted(6, seed=1)
     Xt, Bt, Lt = planted(3, seed=2)
     seg = get_segmenter("em_stationary").fit(X, B, L, dt=DT)
-    assert seg.n_states_ == 3 and seg.state_names_ == ["act0", "act1", "act2"]
+    assert seg.n_primitives_ == 3 and seg.state_names_ == ["act0", "act1", "act2"]
     assert seg.emission_weight_ in WEIGHT_GRID and len(seg.weight_scores_) == len(WEIGHT_GRID)
     pred = seg.predict(Xt, dt=DT)
     assert f_score(Bt, pred, margin=10).f == 1.0
@@ -180,7 +180,7 @@ def test_unsupervised_finds_three_states_by_bic():
     Xt, Bt, _ = planted(3, seed=4)
     seg = StationaryHSMMSegmenter(max_states=5, seed=0).fit(X, dt=DT)
     assert seg.emission_weight_ == UNSUPERVISED_WEIGHT
-    assert seg.n_states_ == 3
+    assert seg.n_primitives_ == 3
     assert f_score(Bt, seg.predict(Xt, dt=DT), margin=10).f >= 0.9
 
 

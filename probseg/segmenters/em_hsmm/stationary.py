@@ -152,6 +152,14 @@ def _smoothed(lab: np.ndarray, lengths: list[int], window: int, k: int) -> np.nd
     return np.concatenate(out)
 
 
+def _scatter(index: np.ndarray, values: np.ndarray, n: int) -> np.ndarray:
+    """``out[i] = sum of values[index == i]`` for (m, K) values: (n, K)."""
+    return np.stack(
+        [np.bincount(index, weights=values[:, k], minlength=n) for k in range(values.shape[1])],
+        axis=1,
+    )
+
+
 def _log_normal_duration(lengths: np.ndarray, mu: np.ndarray, sigma: np.ndarray) -> np.ndarray:
     """``log LogNormal(L | mu_k, sigma_k)`` of lengths (n,) under every state: (n, K)."""
     ll = np.log(lengths)[:, None]
@@ -358,10 +366,10 @@ class StationaryHSMMSegmenter(Segmenter):
                 model, self.history_ = self._em(model, Z)
             else:
                 self.history_ = []
-            self.n_states_ = model.k
+            self.n_primitives_ = model.k
         else:
             model, self.history_, self.bic_ = self._unsupervised(Z)
-            self.n_states_ = model.k
+            self.n_primitives_ = model.k
             self.state_names_ = [f"state{k}" for k in range(model.k)]
         self._store(model)
 
@@ -479,9 +487,9 @@ class StationaryHSMMSegmenter(Segmenter):
             for z in Z:
                 lat, lz, gamma, fi, x = self._posterior(model, z, weight)
                 total += lz
-                d = np.zeros((len(z) + 1, model.k))
-                np.add.at(d, lat.seg_start, gamma)
-                np.add.at(d, lat.seg_end, -gamma)
+                d = _scatter(lat.seg_start, gamma, len(z) + 1) - _scatter(
+                    lat.seg_end, gamma, len(z) + 1
+                )
                 occ.append(np.cumsum(d, axis=0)[:-1])
                 keep = gamma.sum(axis=1) > 1e-8
                 lengths.append(lat.seg_length[keep].astype(float))
@@ -650,8 +658,7 @@ class StationaryHSMMSegmenter(Segmenter):
             z = self._features(x)
             if z is not None:
                 lat, _, gamma, _, _ = self._posterior(model, z, self.emission_weight_)
-                p = np.zeros(len(z) + 1)
-                np.add.at(p, lat.seg_start, gamma.sum(axis=1))
+                p = np.bincount(lat.seg_start, weights=gamma.sum(axis=1), minlength=len(z) + 1)
                 edges = np.arange(1, len(z)) * self.bin_samples_
                 prob[edges] = np.clip(p[1 : len(z)], 0.0, 1.0)
             out.append(prob)
