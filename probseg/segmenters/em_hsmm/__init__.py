@@ -68,6 +68,15 @@ The model in Pyro (``engine="pyro"``)
   form's optimum on the default model (tested); the closed form stays the
   default and the fast path.
 
+Stationary states
+-----------------
+:mod:`.stationary` (``em_stationary``, :class:`StationaryHSMMSegmenter`) keeps
+the semi-Markov chain, the log-normal durations and the exact forward-backward
+of :mod:`.lattice` on the regular grid of 0.1 s bins, and replaces the ProMP
+emission by a stationary Gaussian per state over the bins' posture and
+movement: a model for recordings cut at changes of activity rather than at
+the ends of strokes.
+
 References
 ----------
 Lioutikov, Neumann, Maeda, Peters (2017). Learning movement primitive libraries
@@ -92,8 +101,9 @@ Usage::
 """
 
 from .segmenter import EMHSMMSegmenter
+from .stationary import StationaryHSMMSegmenter
 
 # saved models name the class by its public path (the registry's), not the submodule
 EMHSMMSegmenter.__module__ = __name__
 
-__all__ = ["EMHSMMSegmenter"]
+__all__ = ["EMHSMMSegmenter", "StationaryHSMMSegmenter"]

@@ -31,11 +31,14 @@ state per training label, its Gaussian and duration law estimated from the
 labelled segments, the transitions counted from the label sequences (a
 Dirichlet(1) prior); the states keep the labels. With ``refine=True``,
 ``n_iter`` EM iterations on the training recordings follow (exact segment
-posteriors, weighted M-step). ``init="kmeans"`` (unsupervised): k-means of the training bins gives
-the starting states (the best of five runs, each bin's label then replaced
+posteriors, weighted M-step).
+
+``init="kmeans"`` (unsupervised): k-means of the training bins gives the
+starting states (the best of five runs, each bin's label then replaced
 by the most frequent one within ``min_duration`` bins around it, so that the
-starting segments are not single bins), EM refines them; without ``n_states`` the number of
-states is chosen by BIC among ``2 .. max_states``.
+starting segments are not single bins), EM refines them; without ``n_states``
+the number of states is chosen by BIC, trying ``2, 3, ...`` up to
+``max_states`` and stopping once two sizes in a row score below the best.
 
 ``emission_weight="auto"``: with labelled training data of at least two
 trajectories, ``w`` is chosen from ``WEIGHT_GRID`` by leave-one-trajectory-out
@@ -206,8 +209,8 @@ class StationaryHSMMSegmenter(Segmenter):
         ``"labels"``: semi-supervised, one state per training label;
         ``"kmeans"``: unsupervised; ``"auto"``: labels when the fit gets them.
     n_states : int, optional
-        Number of states of the unsupervised fit (None: BIC over
-        ``2 .. max_states``).
+        Number of states of the unsupervised fit (None: chosen by BIC, see
+        the module docstring).
     max_states : int
         Largest number of states the BIC search tries.
     bin_s, bin_samples : float, int, optional
@@ -598,6 +601,11 @@ class StationaryHSMMSegmenter(Segmenter):
             bic = loglik - 0.5 * model.n_parameters() * np.log(n_eff)
             if best is None or bic > best[2]:
                 best = (model, hist, float(bic))
+                worse = 0
+            else:
+                worse += 1
+                if worse >= 2:  # two larger sizes in a row lowered the BIC
+                    break
         return best
 
     # --------------------------------------------------------- state I/O
