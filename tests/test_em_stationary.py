@@ -233,3 +233,21 @@ def test_bad_input():
         StationaryHSMMSegmenter(init="labels").fit(X, dt=DT)
     with pytest.raises(ValueError, match=r"X\[1\] has 15 samples"):
         StationaryHSMMSegmenter().fit([X[0], X[1][:15]], dt=DT)
+
+
+def test_diagonal_covariance_option():
+    X, B, L = planted(3, seed=10)
+    seg = StationaryHSMMSegmenter(covariance="diagonal", emission_weight=0.3).fit(X, B, L, dt=DT)
+    for c in seg.covs_:
+        np.testing.assert_array_equal(c, np.diag(np.diag(c)))
+    full = StationaryHSMMSegmenter(emission_weight=0.3).fit(X, B, L, dt=DT)
+    np.testing.assert_allclose(
+        np.diagonal(seg.covs_, axis1=1, axis2=2), np.diagonal(full.covs_, axis1=1, axis2=2)
+    )
+    m = seg._model()
+    k, f = m.means.shape
+    # means, variances, two duration parameters per state; first state; transitions
+    assert m.n_parameters(diagonal=True) == k * (2 * f + 2) + (k - 1) + k * (k - 2)
+    assert m.n_parameters() == k * (f + f * (f + 1) // 2 + 2) + (k - 1) + k * (k - 2)
+    with pytest.raises(ValueError, match="covariance must be"):
+        StationaryHSMMSegmenter(covariance="spherical").fit(X, B, L, dt=DT)

@@ -195,9 +195,11 @@ class _Model:
             out[:, k] = -0.5 * (np.sum(r * r, axis=0) + logdet + f * np.log(2 * np.pi))
         return out
 
-    def n_parameters(self) -> int:
+    def n_parameters(self, diagonal: bool = False) -> int:
+        """Free parameters: means, covariances, durations, first state, transitions."""
         k, f = self.means.shape
-        return k * (f + f * (f + 1) // 2 + 2) + (k - 1) + k * (k - 2 if k > 2 else 0)
+        cov = f if diagonal else f * (f + 1) // 2
+        return k * (f + cov + 2) + (k - 1) + k * (k - 2 if k > 2 else 0)
 
 
 class StationaryHSMMSegmenter(Segmenter):
@@ -238,6 +240,9 @@ class StationaryHSMMSegmenter(Segmenter):
     cov_prior_strength : float
         Pseudo-bins of the covariance prior (shrinkage toward the identity
         in the standardised features).
+    covariance : {"full", "diagonal"}
+        Each state's covariance over the features: every entry (default), or
+        the variances only (fewer parameters for the BIC to count).
     seed : int
         Seed of the k-means starts.
     """
@@ -264,6 +269,7 @@ class StationaryHSMMSegmenter(Segmenter):
         refine: bool = False,
         tol: float = 1e-5,
         cov_prior_strength: float = 5.0,
+        covariance: str = "full",
         seed: int = 0,
     ):
         self.init = init
@@ -280,6 +286,7 @@ class StationaryHSMMSegmenter(Segmenter):
         self.refine = refine
         self.tol = tol
         self.cov_prior_strength = cov_prior_strength
+        self.covariance = covariance
         self.seed = seed
 
     @classmethod
@@ -299,6 +306,8 @@ class StationaryHSMMSegmenter(Segmenter):
             raise ValueError(f"max_states must be >= 2; got {self.max_states!r}")
         if int(self.n_iter) < 0:
             raise ValueError(f"n_iter must be >= 0; got {self.n_iter!r}")
+        if self.covariance not in ("full", "diagonal"):
+            raise ValueError(f"covariance must be 'full' or 'diagonal'; got {self.covariance!r}")
         if not self.cov_prior_strength > 0:
             raise ValueError(f"cov_prior_strength must be > 0; got {self.cov_prior_strength!r}")
 
@@ -435,6 +444,8 @@ class StationaryHSMMSegmenter(Segmenter):
             d = allz - m
             s = (d * w[:, None]).T @ d
             means[j] = m
+            if self.covariance == "diagonal":
+                s = np.diag(np.diag(s))
             covs[j] = (s + lam * np.eye(f)) / (n + lam)
         ll = np.log(lengths)
         wsum = resp.sum(axis=0)
@@ -598,7 +609,8 @@ class StationaryHSMMSegmenter(Segmenter):
                 loglik = hist[-1]
             else:
                 loglik = sum(self._posterior(model, z, self.emission_weight_)[1] for z in Z)
-            bic = loglik - 0.5 * model.n_parameters() * np.log(n_eff)
+            n_par = model.n_parameters(diagonal=self.covariance == "diagonal")
+            bic = loglik - 0.5 * n_par * np.log(n_eff)
             if best is None or bic > best[2]:
                 best = (model, hist, float(bic))
                 worse = 0
