@@ -646,29 +646,25 @@ class StationaryHSMMSegmenter(Segmenter):
     # A trajectory shorter than two bins has no interior bin edge: it is one
     # segment (no boundary, probability 0 everywhere, the most probable
     # first state as its label).
-    def _predict(self, X, dt):
+    def _decoded(self, X):
+        """``(x, bins, states)`` of every trajectory: its Viterbi boundaries in bins and states."""
         model = self._model()
-        out = []
         for x in X:
             z = self._features(x)
             if z is None:
-                out.append(np.zeros(0, dtype=np.int64))
-                continue
-            bins, _ = self._viterbi(model, z, self.emission_weight_)
-            out.append(self._to_samples(bins, len(x)))
-        return out
+                yield x, None, [int(np.argmax(model.log_pi))]
+            else:
+                bins, states = self._viterbi(model, z, self.emission_weight_)
+                yield x, bins, states
+
+    def _predict(self, X, dt):
+        return [
+            np.zeros(0, dtype=np.int64) if bins is None else self._to_samples(bins, len(x))
+            for x, bins, _ in self._decoded(X)
+        ]
 
     def _predict_labels(self, X, dt):
-        model = self._model()
-        out = []
-        for x in X:
-            z = self._features(x)
-            if z is None:
-                out.append([self.state_names_[int(np.argmax(model.log_pi))]])
-                continue
-            _, states = self._viterbi(model, z, self.emission_weight_)
-            out.append([self.state_names_[k] for k in states])
-        return out
+        return [[self.state_names_[k] for k in states] for _, _, states in self._decoded(X)]
 
     def _predict_proba(self, X, dt):
         model = self._model()
