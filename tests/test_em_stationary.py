@@ -231,6 +231,8 @@ def test_bad_input():
     X, B, L = planted(2, seed=9)
     with pytest.raises(ValueError, match="needs training boundaries"):
         StationaryHSMMSegmenter(init="labels").fit(X, dt=DT)
+    with pytest.raises(ValueError, match="min_duration_s needs the data's dt"):
+        StationaryHSMMSegmenter(min_duration_s=0.5).fit(X, B, L)
     with pytest.raises(ValueError, match=r"X\[1\] has 15 samples"):
         StationaryHSMMSegmenter().fit([X[0], X[1][:15]], dt=DT)
 
@@ -251,3 +253,14 @@ def test_diagonal_covariance_option():
     assert m.n_parameters() == k * (f + f * (f + 1) // 2 + 2) + (k - 1) + k * (k - 2)
     with pytest.raises(ValueError, match="covariance must be"):
         StationaryHSMMSegmenter(covariance="spherical").fit(X, B, L, dt=DT)
+
+
+def test_duration_limits_bound_the_predicted_segments():
+    X, B, L = planted(3, seed=11)
+    seg = StationaryHSMMSegmenter(emission_weight=0.3, min_duration_s=0.5, max_duration_s=1.2).fit(
+        X, B, L, dt=DT
+    )
+    assert (seg.min_bins_, seg.max_bins_) == (5, 12)
+    for x, b in zip(X, seg.predict(X, dt=DT), strict=True):
+        d = np.diff(np.concatenate([[0], b, [len(x) // 10 * 10]]))
+        assert d.min() >= 50 and d.max() <= 120

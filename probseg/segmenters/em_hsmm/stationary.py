@@ -393,11 +393,14 @@ class StationaryHSMMSegmenter(Segmenter):
 
     def _set_limits(self, lengths, Z, dt) -> None:
         longest = max(len(z) for z in Z)
-        if lengths is not None:
-            pos = [v for v in lengths if v > 0]
+        pos = [v for v in lengths if v > 0] if lengths is not None else []
+        if pos:
             lo, hi = max(1, int(min(pos) // 3)), int(np.ceil(2 * max(pos)))
         else:
             lo, hi = _UNSUPERVISED_MIN_BINS, max(_UNSUPERVISED_MIN_BINS, longest // 2)
+        for name in ("min_duration_s", "max_duration_s"):
+            if getattr(self, name) is not None and dt is None:
+                raise ValueError(f"{name} needs the data's dt (fit(..., dt=...))")
         if self.min_duration_s is not None and dt is not None:
             lo = max(1, int(round(self.min_duration_s / dt / self.bin_samples_)))
         if self.max_duration_s is not None and dt is not None:
@@ -470,7 +473,7 @@ class StationaryHSMMSegmenter(Segmenter):
         cache = self.__dict__.setdefault("_lattices", {})
         key = (int(n), self.min_bins_, self.max_bins_)
         if key not in cache:
-            if len(cache) > 64:
+            if len(cache) > 16:
                 cache.clear()
             cache[key] = grid_lattice(*key)
         return cache[key]
