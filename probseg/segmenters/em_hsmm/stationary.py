@@ -52,6 +52,8 @@ posterior probability that a segment starts at a bin edge.
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
@@ -73,6 +75,11 @@ _DUR_SIGMA_FLOOR = 0.3  # lowest log-duration spread (log units)
 _UNSUPERVISED_MIN_BINS = 5
 
 
+def _smooth(x: np.ndarray, step: int) -> np.ndarray:
+    """The Gaussian smoothing of the features (sigma ``max(step / 2, 1)`` samples)."""
+    return gaussian_filter1d(x, sigma=max(step / 2.0, 1.0), axis=0, mode="nearest")
+
+
 def bin_features(x: np.ndarray, step: int, vel_scale: np.ndarray | None = None) -> np.ndarray:
     """Features of the bins of ``step`` samples of one recording, shape (T // step, 2 D).
 
@@ -83,7 +90,7 @@ def bin_features(x: np.ndarray, step: int, vel_scale: np.ndarray | None = None) 
     A last partial bin is dropped.
     """
     n = x.shape[0] // step
-    sm = gaussian_filter1d(x, sigma=max(step / 2.0, 1.0), axis=0, mode="nearest")
+    sm = _smooth(x, step)
     vel = np.abs(np.gradient(sm, axis=0))
     if vel_scale is None:
         vel_scale = vel.std(axis=0)
@@ -411,15 +418,19 @@ class StationaryHSMMSegmenter(Segmenter):
     def _from_labels(self, Z, segs, labels, names) -> _Model:
         """The start of the semi-supervised fit: every state from its labelled segments."""
         idx = {lab: i for i, lab in enumerate(names)}
-        k, f = len(names), Z[0].shape[1]
+        states = [[idx[lab] for lab in labs] for labs in labels]
+        return self._from_segmentation(Z, segs, states, len(names))
+
+    def _from_segmentation(self, Z, segs, states, k: int) -> _Model:
+        """The model of a hard segmentation: ``segs[n]`` bin ranges with ``states[n]`` states."""
+        f = Z[0].shape[1]
         occ = [np.zeros((len(z), k)) for z in Z]
         lengths, resp = [], []
         first = np.zeros(k)
         trans = np.zeros((k, k))
-        for o, ss, labs in zip(occ, segs, labels, strict=True):
+        for o, ss, st in zip(occ, segs, states, strict=True):
             prev = None
-            for (s, e), lab in zip(ss, labs, strict=True):
-                j = idx[lab]
+            for (s, e), j in zip(ss, st, strict=True):
                 if e > s:
                     o[s:e, j] = 1.0
                     lengths.append(e - s)
@@ -576,7 +587,6 @@ class StationaryHSMMSegmenter(Segmenter):
     def _unsupervised(self, Z):
         rng = np.random.default_rng(self.seed)
         allz = np.concatenate(Z)
-        f = allz.shape[1]
         sizes = (
             [int(self.n_states)]
             if self.n_states is not None
@@ -588,25 +598,12 @@ class StationaryHSMMSegmenter(Segmenter):
             lab = _smoothed(
                 _best_kmeans(allz, k, rng), [len(z) for z in Z], 2 * self.min_bins_ + 1, k
             )
-            splits = np.cumsum([len(z) for z in Z])[:-1]
-            occ, lengths, resp = [], [], []
-            first = np.zeros(k)
-            trans = np.zeros((k, k))
-            for z_lab in np.split(lab, splits):
-                o = np.zeros((len(z_lab), k))
-                o[np.arange(len(z_lab)), z_lab] = 1.0
-                occ.append(o)
-                change = np.flatnonzero(np.diff(z_lab)) + 1
-                edges = np.concatenate([[0], change, [len(z_lab)]])
-                for s, e in zip(edges[:-1], edges[1:], strict=True):
-                    r = np.zeros(k)
-                    r[z_lab[s]] = 1.0
-                    lengths.append(max(e - s, 1))
-                    resp.append(r)
-                first[z_lab[0]] += 1
-                for a, b in zip(z_lab[edges[1:-1] - 1], z_lab[edges[1:-1]], strict=True):
-                    trans[a, b] += 1
-            model = self._m_step(Z, occ, np.array(lengths, float), np.array(resp), first, trans, f)
+            segs, states = [], []
+            for z_lab in np.split(lab, np.cumsum([len(z) for z in Z])[:-1]):
+                edges = np.concatenate([[0], np.flatnonzero(np.diff(z_lab)) + 1, [len(z_lab)]])
+                segs.append(list(itertools.pairwise(edges.tolist())))
+                states.append(z_lab[edges[:-1]].tolist())
+            model = self._from_segmentation(Z, segs, states, k)
             model, hist = self._em(model, Z)
             if hist:
                 loglik = hist[-1]
