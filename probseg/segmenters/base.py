@@ -85,6 +85,7 @@ _REGISTRY: dict[str, str] = {
     "neural": "probseg.segmenters.neural:NeuralSegmenter",
     "em_hsmm": "probseg.segmenters.em_hsmm:EMHSMMSegmenter",
     "em_stationary": "probseg.segmenters.em_hsmm.stationary:StationaryHSMMSegmenter",
+    "em_changepoint": "probseg.segmenters.em_hsmm.changepoint:ChangepointHSMMSegmenter",
     "neural_pretrained": "probseg.segmenters.neural.pretrained:ZeroShotSegmenter",
     "neural_calibrated": "probseg.segmenters.neural.pretrained:CalibratedSegmenter",
     "closed_loop": "probseg.segmenters.closed_loop:ClosedLoopSegmenter",

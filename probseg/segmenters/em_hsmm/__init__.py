@@ -75,7 +75,11 @@ the semi-Markov chain, the log-normal durations and the exact forward-backward
 of :mod:`.lattice` on the regular grid of 0.1 s bins, and replaces the ProMP
 emission by a stationary Gaussian per state over the bins' posture and
 movement: a model for recordings cut at changes of activity rather than at
-the ends of strokes.
+the ends of strokes. :mod:`.changepoint` (``em_changepoint``,
+:class:`ChangepointHSMMSegmenter`) drops the states: every segment draws a
+mean of its own (summed out in closed form), the product-partition model of
+Bayesian change-point detection as a one-state semi-Markov model, fitted from
+the labelled segments or by EM without labels.
 
 References
 ----------
@@ -100,10 +104,11 @@ Usage::
                              emission="student_t").fit(train)   # fitted through Pyro
 """
 
+from .changepoint import ChangepointHSMMSegmenter
 from .segmenter import EMHSMMSegmenter
 from .stationary import StationaryHSMMSegmenter
 
 # saved models name the class by its public path (the registry's), not the submodule
 EMHSMMSegmenter.__module__ = __name__
 
-__all__ = ["EMHSMMSegmenter", "StationaryHSMMSegmenter"]
+__all__ = ["ChangepointHSMMSegmenter", "EMHSMMSegmenter", "StationaryHSMMSegmenter"]
