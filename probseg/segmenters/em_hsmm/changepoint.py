@@ -291,7 +291,7 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
         lam = float(self.cov_prior_strength)
         out = 0.0
         for cov in (prior.within, prior.between):
-            sign, logdet = np.linalg.slogdet(cov)
+            _, logdet = np.linalg.slogdet(cov)
             out += -0.5 * lam * (logdet + np.trace(np.linalg.inv(cov)))
         return out
 
@@ -334,7 +334,8 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
                 # within: sum_b (y_b - mu)(y_b - mu)^T = sum y y^T - 2 L ybar mu^T + L E[mu mu^T]
                 gl = g * length
                 cross = (ybar * gl[:, None]).T @ mu
-                mm = (mu * gl[:, None]).T @ mu + back @ ((gl[:, None] * var).sum(0)[:, None] * back.T)
+                v_sum = (gl[:, None] * var).sum(axis=0)
+                mm = (mu * gl[:, None]).T @ mu + back @ (v_sum[:, None] * back.T)
                 s_within += z.T @ z - cross - cross.T + mm
                 ll = np.log(length)
                 s_ll += float(g @ ll)
