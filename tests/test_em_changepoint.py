@@ -10,6 +10,8 @@ errors.
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 from scipy.ndimage import gaussian_filter1d
@@ -17,7 +19,7 @@ from scipy.stats import multivariate_normal
 
 from probseg.metrics import f_score
 from probseg.segmenters import get_segmenter
-from probseg.segmenters.em_hsmm.changepoint import ChangepointHSMMSegmenter, _Prior
+from probseg.segmenters.em_hsmm.changepoint import ChangepointHSMMSegmenter, _Params
 from probseg.segmenters.em_hsmm.stationary import UNSUPERVISED_WEIGHT, WEIGHT_GRID, grid_lattice
 
 DT = 0.01
@@ -42,25 +44,38 @@ def planted(n_traj: int, seed: int):
     return X, B, L
 
 
-def _random_prior(rng, f: int) -> _Prior:
-    a = rng.standard_normal((f, f))
-    b = rng.standard_normal((f, f))
-    return _Prior(
-        rng.standard_normal(f), b @ b.T + 0.5 * np.eye(f), a @ a.T + 0.3 * np.eye(f), 1.0, 0.6
+def _random_params(rng, f: int, k: int = 1) -> _Params:
+    a = rng.standard_normal((k, f, f))
+    b = rng.standard_normal((k, f, f))
+    eye = np.eye(f)
+    within = a @ a.transpose(0, 2, 1) + 0.3 * eye
+    between = b @ b.transpose(0, 2, 1) + 0.5 * eye
+    log_a = np.zeros((1, 1)) if k == 1 else np.log(np.full((k, k), 1.0 / (k - 1)))
+    if k > 1:
+        np.fill_diagonal(log_a, -np.inf)
+    return _Params(
+        rng.standard_normal((k, f)),
+        between,
+        within,
+        np.repeat(eye[None], k, axis=0),
+        rng.normal(1.0, 0.2, size=k),
+        np.full(k, 0.6),
+        np.log(np.full(k, 1.0 / k)),
+        log_a,
     )
 
 
-def _stacked_log_marginal(y: np.ndarray, prior: _Prior, weight: float) -> float:
-    """log of the integral of prod_b N(y_b | mu, W)^w N(mu | m, B) over mu, by scipy.
+def _stacked_log_marginal(y: np.ndarray, params: _Params, k: int, weight: float) -> float:
+    """log of the integral of prod_b N(y_b | mu, W)^w N(mu | m, B) over mu, by scipy (state k).
 
     ``N(y | mu, W)^w = N(y | mu, W / w) c`` with ``log c`` below; the stacked
     bins are then Gaussian with covariance ``I (x) W / w + J (x) B``.
     """
     n, f = y.shape
-    w_over = prior.within / weight
-    cov = np.kron(np.eye(n), w_over) + np.kron(np.ones((n, n)), prior.between)
-    mean = np.tile(prior.mean, n)
-    _, logdet_w = np.linalg.slogdet(prior.within)
+    within, between = params.within[k], params.between[k]
+    cov = np.kron(np.eye(n), within / weight) + np.kron(np.ones((n, n)), between)
+    mean = np.tile(params.mean[k], n)
+    _, logdet_w = np.linalg.slogdet(within)
     log_c = -0.5 * weight * (f * np.log(2 * np.pi) + logdet_w) + 0.5 * (
         f * np.log(2 * np.pi) + logdet_w - f * np.log(weight)
     )
@@ -70,15 +85,16 @@ def _stacked_log_marginal(y: np.ndarray, prior: _Prior, weight: float) -> float:
 @pytest.mark.parametrize("weight", [1.0, 0.3])
 def test_segment_score_matches_the_stacked_gaussian(weight):
     rng = np.random.default_rng(0)
-    prior = _random_prior(rng, 3)
+    params = _random_params(rng, 3, k=2)
     seg = ChangepointHSMMSegmenter()
     for n in (1, 4, 7):
         y = rng.standard_normal((n, 3))
         lat = grid_lattice(n, n, n)  # one segment, all n bins
-        sc, per_bin = seg._scores(prior, y, lat, weight)
-        assert sc.shape == (1,)
-        got = sc[0] - prior.duration(np.array([float(n)]))[0] + per_bin
-        np.testing.assert_allclose(got, _stacked_log_marginal(y, prior, weight), rtol=1e-9)
+        sc = seg._scores(params, y, lat, weight)
+        assert sc.shape == (1, 2)
+        got = sc[0] - params.duration(np.array([float(n)]))[0]
+        want = [_stacked_log_marginal(y, params, k, weight) for k in range(2)]
+        np.testing.assert_allclose(got, want, rtol=1e-9)
 
 
 def _compositions(rest: int, lo: int, hi: int):
@@ -90,24 +106,32 @@ def _compositions(rest: int, lo: int, hi: int):
             yield [d, *tail]
 
 
-def test_boundary_posterior_equals_brute_force():
-    X, B, L = planted(3, seed=1)
-    seg = ChangepointHSMMSegmenter(emission_weight=0.5, bin_samples=40).fit(X, B, L, dt=DT)
+@pytest.mark.parametrize("states", ["none", "labels"])
+def test_boundary_posterior_equals_brute_force(states):
+    X, B, _ = planted(3, seed=1)
+    L = [["a", "b"] * 2 + ["a"] for _ in X]  # two alternating states
+    seg = ChangepointHSMMSegmenter(states=states, emission_weight=0.5, bin_samples=40)
+    seg.fit(X, B, L, dt=DT)
+    params = seg._model()
+    assert params.k == (1 if states == "none" else 2)
     seg.min_bins_, seg.max_bins_ = 1, 4
     seg._lattices = {}
     x = X[0][:320]  # 8 bins
     proba = seg.predict_proba([x])[0]
-    prior = seg._model()
     z = seg._features(x)
     log_w, starts = [], []
     for comp in _compositions(len(z), 1, 4):
         edges = np.concatenate([[0], np.cumsum(comp)])
-        lp = 0.0
-        for s, e in zip(edges[:-1], edges[1:], strict=True):
-            lp += _stacked_log_marginal(z[s:e], prior, 0.5)
-            lp += prior.duration(np.array([float(e - s)]))[0]
-        log_w.append(lp)
-        starts.append(edges[1:-1])
+        for labs in itertools.product(range(params.k), repeat=len(comp)):
+            lp = params.log_pi[labs[0]]
+            lp += sum(params.log_a[a, b] for a, b in itertools.pairwise(labs))
+            if not np.isfinite(lp):
+                continue
+            for s, e, k in zip(edges[:-1], edges[1:], labs, strict=True):
+                lp += _stacked_log_marginal(z[s:e], params, k, 0.5)
+                lp += params.duration(np.array([float(e - s)]))[0, k]
+            log_w.append(lp)
+            starts.append(edges[1:-1])
     w = np.exp(np.array(log_w) - max(log_w))
     w /= w.sum()
     p = np.zeros(len(z) + 1)
@@ -127,16 +151,53 @@ def test_semi_supervised_recovers_planted_changes():
     assert f_score(Bt, seg.predict(Xt, dt=DT), margin=10).f >= 0.9
 
 
-def test_label_names_do_not_matter():
+def test_without_states_the_label_names_do_not_matter():
     X, B, L = planted(4, seed=4)
     Xt, _, _ = planted(2, seed=5)
-    a = ChangepointHSMMSegmenter().fit(X, B, L, dt=DT).predict(Xt, dt=DT)
+    a = ChangepointHSMMSegmenter(states="none").fit(X, B, L, dt=DT).predict(Xt, dt=DT)
     other = [["same"] * len(lab) for lab in L]
-    b = ChangepointHSMMSegmenter().fit(X, B, other, dt=DT).predict(Xt, dt=DT)
-    c = ChangepointHSMMSegmenter().fit(X, B, dt=DT).predict(Xt, dt=DT)
-    for u, v, w in zip(a, b, c, strict=True):
+    b = ChangepointHSMMSegmenter(states="none").fit(X, B, other, dt=DT).predict(Xt, dt=DT)
+    c = ChangepointHSMMSegmenter().fit(X, B, dt=DT)  # boundaries alone: one state
+    assert c.n_primitives_ == 1
+    for u, v, w in zip(a, b, c.predict(Xt, dt=DT), strict=True):
         np.testing.assert_array_equal(u, v)
         np.testing.assert_array_equal(u, w)
+
+
+def recurring(n_traj: int, seed: int):
+    """Three activities at fixed levels (one of them at a level that varies per segment)."""
+    rng = np.random.default_rng(seed)
+    levels = np.array([[0.0, 0.0], [1.0, -1.0], [-1.0, 1.0]])
+    X, B, L = [], [], []
+    for _ in range(n_traj):
+        order = [int(rng.integers(3))]
+        while len(order) < 5:
+            order.append(int(rng.choice([k for k in range(3) if k != order[-1]])))
+        parts, bounds, t = [], [], 0
+        for k in order:
+            n = int(rng.integers(100, 200))
+            level = levels[k] + (rng.normal(0.0, 0.5, size=2) if k == 0 else 0.0)
+            parts.append(level + 0.03 * rng.standard_normal((n, 2)))
+            t += n
+            bounds.append(t)
+        X.append(gaussian_filter1d(np.concatenate(parts), 5.0, axis=0, mode="nearest"))
+        B.append(np.array(bounds[:-1]))
+        L.append([f"act{k}" for k in order])
+    return X, B, L
+
+
+def test_states_from_labels_learn_each_label_and_name_the_segments():
+    X, B, L = recurring(6, seed=14)
+    Xt, Bt, Lt = recurring(3, seed=15)
+    seg = ChangepointHSMMSegmenter().fit(X, B, L, dt=DT)
+    assert seg.state_names_ == ["act0", "act1", "act2"] and seg.n_primitives_ == 3
+    # act0's levels vary (sd 0.5), the others' do not: the between-segment
+    # variances of the position features (the first two) learned for act0 are
+    # far larger
+    spread = np.diagonal(seg.cp_between_, axis1=1, axis2=2)[:, :2].sum(axis=1)
+    assert spread[0] > 10 * max(spread[1], spread[2])
+    assert f_score(Bt, seg.predict(Xt, dt=DT), margin=10).f >= 0.9
+    assert seg.predict_labels(Xt, dt=DT) == Lt
 
 
 def test_unsupervised_em_recovers_planted_changes():
@@ -152,7 +213,7 @@ def test_unsupervised_em_recovers_planted_changes():
     f_em = f_score(Bt, seg.predict(Xt, dt=DT), margin=10).f
     assert f_em >= 0.9 and f_em > f_start
     # the learned segment length is near the planted one (100-200 samples: 10-20 bins)
-    assert 10.0 < np.exp(seg.dur_mu_[0]) < 20.0
+    assert 10.0 < np.exp(seg.cp_dur_mu_[0]) < 20.0
 
 
 @pytest.mark.parametrize("start", ["none", "labels"])
@@ -173,14 +234,13 @@ def test_one_training_trajectory_uses_the_fixed_weight():
     assert seg.emission_weight_ == UNSUPERVISED_WEIGHT
 
 
-def test_short_input_is_one_segment_and_there_are_no_labels():
+def test_short_input_is_one_segment():
     X, B, L = planted(3, seed=10)
     seg = ChangepointHSMMSegmenter(emission_weight=0.3).fit(X, B, L, dt=DT)
     x = X[0][:15]  # under two bins of 10 samples
     assert len(seg.predict([x], dt=DT)[0]) == 0
     assert np.all(seg.predict_proba([x], dt=DT)[0] == 0)
-    with pytest.raises(Exception, match="label"):
-        seg.predict_labels(X[:1], dt=DT)
+    assert len(seg.predict_labels([x], dt=DT)[0]) == 1
 
 
 def test_save_load_gives_the_same_segmentation(tmp_path):
@@ -197,6 +257,7 @@ def test_save_load_gives_the_same_segmentation(tmp_path):
     "kwargs,match",
     [
         ({"init": "kmeans"}, "init must be"),
+        ({"states": "kmeans"}, "states must be"),
         ({"emission_weight": 0.0}, "emission_weight must be"),
         ({"emission_weight": "cv"}, "emission_weight must be"),
         ({"n_iter": -1}, "n_iter must be"),

@@ -63,56 +63,137 @@ __all__ = ["ChangepointHSMMSegmenter", "segment_log_marginal"]
 _DUR_SIGMA_FLOOR = 0.3  # lowest log-duration spread (log units)
 #: window length (bins) of the unsupervised start, and the start's median duration
 _START_BINS = 20
-_NO_STATE = (np.zeros(1), np.zeros((1, 1)))  # log_pi, log_a of the one state
+#: with states from labels: the pooled between-segment covariance of a state's
+#: segment means is shrunk toward this multiple of the identity (standardised
+#: features), so that a state whose label never recurs keeps a nearly fixed mean
+_BETWEEN_FLOOR = 0.01
+#: pseudo-segments of a state's between-segment covariance prior (with states
+#: from labels; one state shrinks toward the identity by ``cov_prior_strength``)
+_BETWEEN_PSEUDO = 1.0
 
 
 def _sym(a: np.ndarray) -> np.ndarray:
-    return 0.5 * (a + a.T)
+    return 0.5 * (a + np.swapaxes(a, -1, -2))
 
 
-class _Prior:
-    """The learned parameters (arrays only, so that they save without pickle)."""
+class _Params:
+    """The learned parameters of ``K`` states (arrays only: they save without pickle).
 
-    def __init__(self, mean, between, within, dur_mu, dur_sigma):
+    ``mean`` (K, F): the mean of a state's segment means; ``between`` and
+    ``within`` (K, F, F): the covariance of its segment means and of its bins
+    about their segment's mean; ``target`` (K, F, F): the shrinkage target of
+    ``between``; ``dur_mu``, ``dur_sigma`` (K,): the log-normal durations;
+    ``log_pi`` (K,), ``log_a`` (K, K): first state and transitions.
+    """
+
+    def __init__(self, mean, between, within, target, dur_mu, dur_sigma, log_pi, log_a):
         self.mean = np.asarray(mean, dtype=np.float64)
         self.between = _sym(np.asarray(between, dtype=np.float64))
         self.within = _sym(np.asarray(within, dtype=np.float64))
-        self.dur_mu = float(dur_mu)
-        self.dur_sigma = float(dur_sigma)
+        self.target = np.asarray(target, dtype=np.float64)
+        self.dur_mu = np.asarray(dur_mu, dtype=np.float64)
+        self.dur_sigma = np.asarray(dur_sigma, dtype=np.float64)
+        self.log_pi = np.asarray(log_pi, dtype=np.float64)
+        self.log_a = np.asarray(log_a, dtype=np.float64)
 
-    def rotation(self, weight: float):
-        """``(T, lam)``: ``u = T (y - m)`` has unit within-noise; ``lam`` the between variances."""
-        chol = np.linalg.cholesky(self.within)
+    @property
+    def k(self) -> int:
+        return len(self.mean)
+
+    def rotation(self, k: int, weight: float):
+        """``(T, lam, logdet W)`` of state ``k``: ``u = T (y - m)``, unit within-noise."""
+        chol = np.linalg.cholesky(self.within[k])
         inv = np.linalg.solve(chol, np.eye(len(chol)))
-        b = weight * _sym(inv @ self.between @ inv.T)
-        lam, vec = np.linalg.eigh(b)
-        return np.sqrt(weight) * vec.T @ inv, np.maximum(lam, 0.0), chol
+        lam, vec = np.linalg.eigh(weight * _sym(inv @ self.between[k] @ inv.T))
+        logdet = 2.0 * float(np.sum(np.log(np.diag(chol))))
+        return np.sqrt(weight) * vec.T @ inv, np.maximum(lam, 0.0), logdet
 
     def duration(self, lengths: np.ndarray) -> np.ndarray:
-        ll = np.log(lengths)
+        """``log LogNormal(L | d_k, s_k)`` of lengths (n,) under every state: (n, K)."""
+        ll = np.log(lengths)[:, None]
         s = self.dur_sigma
         return -0.5 * ((ll - self.dur_mu) / s) ** 2 - ll - np.log(s) - 0.5 * np.log(2 * np.pi)
 
 
 def segment_log_marginal(u_sum: np.ndarray, lengths: np.ndarray, lam: np.ndarray) -> np.ndarray:
-    """Log-marginal of segments (mean summed out) from their whitened sums, less per-bin terms.
+    """The mean-dependent part of segments' log-marginals, from their whitened sums.
 
     ``u_sum`` (m, F): the sums of the whitened, rotated bins of each segment;
     ``lengths`` (m,): their lengths; ``lam`` (F,): the between variances in
-    those coordinates. See the module docstring.
+    those coordinates (module docstring). The per-bin terms are added apart.
     """
     nl = lengths[:, None] * lam[None, :]
     return np.sum(0.5 * lam * u_sum**2 / (1.0 + nl) - 0.5 * np.log1p(nl), axis=1)
 
 
+class _Stats:
+    """Expected sufficient statistics of ``K`` states, summed over segments."""
+
+    def __init__(self, k: int, f: int):
+        self.n_seg = np.zeros(k)  # segments
+        self.n_bins = np.zeros(k)  # bins
+        self.s_mu = np.zeros((k, f))  # sum of E[mu]
+        self.s_mumu = np.zeros((k, f, f))  # sum of E[mu mu^T]
+        self.s_within = np.zeros((k, f, f))  # sum over bins of E[(y - mu)(y - mu)^T]
+        self.s_ll = np.zeros(k)  # sum of log lengths
+        self.s_ll2 = np.zeros(k)
+        self.first = np.zeros(k)
+        self.trans = np.zeros((k, k))
+
+    def add(self, k, g, z_c, start, end, nu_mu, v_sum=None) -> None:
+        """Segments ``[start, end)`` of state ``k`` with weights ``g`` (m,).
+
+        ``z_c``: cumulative sums (n + 1, F) of the bins and (n + 1, F, F) of
+        their outer products; ``nu_mu`` (m, F): the posterior mean of each
+        segment's mean; ``v_sum``: None (the means known) or the pair of the
+        sums of the posterior covariances of the means weighted by ``g`` and
+        by ``g`` times the segment lengths (F, F each).
+        """
+        c1, c2 = z_c
+        length = (end - start).astype(np.float64)
+        s1 = c1[end] - c1[start]
+        gl = g * length
+        self.n_seg[k] += g.sum()
+        self.n_bins[k] += gl.sum()
+        self.s_mu[k] += g @ nu_mu
+        self.s_mumu[k] += (nu_mu * g[:, None]).T @ nu_mu
+        # sum_b (y_b - mu)(y_b - mu)^T = sum y y^T - s1 mu^T - mu s1^T + L mu mu^T
+        n1 = len(c2)
+        coverage = np.bincount(end, weights=g, minlength=n1) - np.bincount(
+            start, weights=g, minlength=n1
+        )
+        cross = (s1 * g[:, None]).T @ nu_mu
+        lmm = (nu_mu * gl[:, None]).T @ nu_mu
+        if v_sum is not None:
+            self.s_mumu[k] += v_sum[0]
+            lmm = lmm + v_sum[1]
+        self.s_within[k] += np.tensordot(coverage, c2, axes=1) - cross - cross.T + lmm
+        ll = np.log(length)
+        self.s_ll[k] += float(g @ ll)
+        self.s_ll2[k] += float(g @ ll**2)
+
+
+def _cumulative(z: np.ndarray):
+    """Cumulative sums of the bins and of their outer products, with a leading zero row."""
+    f = z.shape[1]
+    c1 = np.vstack([np.zeros((1, f)), np.cumsum(z, axis=0)])
+    c2 = np.concatenate([np.zeros((1, f, f)), np.cumsum(z[:, :, None] * z[:, None, :], axis=0)])
+    return c1, c2
+
+
 class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
-    """Semi-Markov change-point segmentation: a Gaussian mean per segment (module docstring).
+    """Semi-Markov segmentation with a Gaussian mean per segment (module docstring).
 
     Parameters
     ----------
     init : {"auto", "labels", "none"}
         ``"labels"``: the model of the labelled segments; ``"none"``:
-        unsupervised EM; ``"auto"``: labels when the fit gets them.
+        unsupervised EM (one state); ``"auto"``: labels when the fit gets them.
+    states : {"labels", "none"}
+        With labelled training data: one state per label, each with its own
+        law of segment means (``"labels"``), or one state for every segment,
+        the names unused (``"none"``, the change-point model). Training
+        boundaries without labels give one state.
     bin_s, bin_samples, emission_weight, margin_s, margin_samples,
     min_duration_s, max_duration_s, n_iter, refine, tol, cov_prior_strength
         As for :class:`~.stationary.StationaryHSMMSegmenter`.
@@ -121,7 +202,7 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
     """
 
     has_proba = True
-    has_labels = False
+    has_labels = True
     min_length = 4
     default_view = "cartesian"
     fit_rate = "data"
@@ -129,6 +210,7 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
     def __init__(
         self,
         init: str = "auto",
+        states: str = "labels",
         bin_s: float = 0.1,
         bin_samples: int | None = None,
         emission_weight: float | str = "auto",
@@ -143,6 +225,7 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
         seed: int = 0,
     ):
         self.init = init
+        self.states = states
         self.bin_s = bin_s
         self.bin_samples = bin_samples
         self.emission_weight = emission_weight
@@ -163,6 +246,8 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
     def _check_settings(self) -> None:
         if self.init not in ("auto", "labels", "none"):
             raise ValueError(f"init must be 'auto', 'labels' or 'none'; got {self.init!r}")
+        if self.states not in ("labels", "none"):
+            raise ValueError(f"states must be 'labels' or 'none'; got {self.states!r}")
         w = self.emission_weight
         if not (w == "auto" or (isinstance(w, int | float) and np.isfinite(w) and w > 0)):
             raise ValueError(f"emission_weight must be 'auto' or a number > 0; got {w!r}")
@@ -199,53 +284,110 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
                 self._bin_segments(b, len(x), len(z))
                 for x, b, z in zip(X, boundaries, Z, strict=True)
             ]
+            if self.states == "labels" and labels is not None:
+                labs = [list(lab) for lab in labels]
+                names = sorted({lab for lab_list in labs for lab in lab_list})
+            else:
+                labs = [["segment"] * len(ss) for ss in segs]
+                names = ["segment"]
             self._set_limits([e - s for ss in segs for s, e in ss], Z, dt)
-            # the names are not used, only where they change
-            plain = [["segment"] * len(ss) for ss in segs]
-            weight = self._choose_weight(X, boundaries, plain, Z, segs, ["segment"], dt)
-            prior = self._from_segments(Z, segs)
+            weight = self._choose_weight(X, boundaries, labs, Z, segs, names, dt)
+            params = self._from_labels(Z, segs, labs, names)
             self.emission_weight_ = float(weight)
-            prior, self.history_ = self._em(prior, Z) if self.refine else (prior, [])
+            params, self.history_ = self._em(params, Z) if self.refine else (params, [])
         else:
+            names = ["segment"]
             self._set_limits(None, Z, dt)
             w = self.emission_weight
             self.emission_weight_ = UNSUPERVISED_WEIGHT if w == "auto" else float(w)
-            prior, self.history_ = self._em(self._start(Z), Z)
-        self.n_primitives_ = 1
-        self._store(prior)
+            params, self.history_ = self._em(self._start(Z), Z)
+        self.state_names_ = names
+        self.n_primitives_ = len(names)
+        self._store(params)
 
-    def _from_labels(self, Z, segs, labels, names) -> _Prior:
-        """The labelled start (the weight choice of the parent calls this)."""
-        return self._from_segments(Z, segs)
+    def _from_labels(self, Z, segs, labels, names) -> _Params:
+        """The labelled start (also what the weight choice fits on the other trajectories)."""
+        idx = {lab: i for i, lab in enumerate(names)}
+        return self._from_segmentation(
+            Z, segs, [[idx[lab] for lab in lab_list] for lab_list in labels], len(names)
+        )
 
-    def _from_segments(self, Z, segs) -> _Prior:
-        """``m``, ``B``, ``W`` and the duration law of a hard segmentation in bins."""
+    def _from_segmentation(self, Z, segs, states, k: int) -> _Params:
+        """The parameters of a hard segmentation (every segment's mean its bins' mean)."""
         f = Z[0].shape[1]
-        lam = float(self.cov_prior_strength)
-        means, lengths = [], []
-        within = np.zeros((f, f))
-        n_bins = 0
-        for z, ss in zip(Z, segs, strict=True):
-            for s, e in ss:
-                if e - s < 1:
+        st = _Stats(k, f)
+        for z, ss, sts in zip(Z, segs, states, strict=True):
+            c = _cumulative(z)
+            prev = None
+            for (s, e), j in zip(ss, sts, strict=True):
+                if prev is None:
+                    st.first[j] += 1
+                elif prev != j:
+                    st.trans[prev, j] += 1
+                prev = j
+                if e <= s:
                     continue
-                part = z[s:e]
-                mu = part.mean(axis=0)
-                d = part - mu
-                within += d.T @ d
-                n_bins += e - s
-                means.append(mu)
-                lengths.append(e - s)
-        means = np.asarray(means)
-        m = means.mean(axis=0)
-        d = means - m
-        between = (d.T @ d + lam * np.eye(f)) / (len(means) + lam)
-        within = (within + lam * np.eye(f)) / (max(n_bins - len(means), 0) + lam)
-        ll = np.log(np.asarray(lengths, dtype=np.float64))
-        return _Prior(m, between, within, ll.mean(), max(float(ll.std()), _DUR_SIGMA_FLOOR))
+                one = np.ones(1)
+                s_a, e_a = np.array([s]), np.array([e])
+                ybar = (c[0][e_a] - c[0][s_a]) / (e - s)
+                st.add(j, one, c, s_a, e_a, ybar)
+        lam = float(self.cov_prior_strength)
+        if k == 1:
+            target = np.eye(f)[None]
+        else:
+            scatter = sum(self._between_scatter(st, j) for j in range(k) if st.n_seg[j] > 0)
+            used = int(np.sum(st.n_seg > 0))
+            pooled = (scatter + lam * _BETWEEN_FLOOR * np.eye(f)) / (
+                max(st.n_seg.sum() - used, 0.0) + lam
+            )
+            target = np.repeat(pooled[None], k, axis=0)
+        # the bins' scatter about their own segment's mean has L - 1 degrees of freedom
+        return self._m_step(st, target, 1.0, st.n_bins - st.n_seg)
 
-    def _start(self, Z) -> _Prior:
-        """The unsupervised start: windows of ``_START_BINS`` bins as segments."""
+    @staticmethod
+    def _between_scatter(st: _Stats, j: int) -> np.ndarray:
+        m = st.s_mu[j] / st.n_seg[j]
+        return st.s_mumu[j] - st.n_seg[j] * np.outer(m, m)
+
+    def _m_step(self, st: _Stats, target, weight: float, dof) -> _Params:
+        """MAP update from expected statistics (the shrinkage priors of the module docstring)."""
+        k, f = st.s_mu.shape
+        lam = float(self.cov_prior_strength)
+        eye = np.eye(f)
+        mean = np.zeros((k, f))
+        between = np.repeat(eye[None], k, axis=0)
+        within = np.repeat(eye[None], k, axis=0)
+        lam_b = lam if k == 1 else _BETWEEN_PSEUDO
+        for j in range(k):
+            if st.n_seg[j] > 1e-9:
+                mean[j] = st.s_mu[j] / st.n_seg[j]
+                between[j] = (self._between_scatter(st, j) + lam_b * target[j]) / (
+                    st.n_seg[j] + lam_b
+                )
+            else:
+                between[j] = target[j]
+            within[j] = (weight * st.s_within[j] + lam * eye) / (weight * max(dof[j], 0.0) + lam)
+        g = st.n_seg
+        tot = max(g.sum(), 1e-12)
+        mu_all = st.s_ll.sum() / tot
+        pooled = max(st.s_ll2.sum() / tot - mu_all**2, _DUR_SIGMA_FLOOR**2)
+        mu = np.where(g > 1e-9, st.s_ll / np.maximum(g, 1e-12), mu_all)
+        var = np.where(g > 1e-9, st.s_ll2 / np.maximum(g, 1e-12) - mu**2, pooled)
+        # one pseudo-segment at the pooled spread (exact ML for one state)
+        sigma = np.sqrt(np.maximum((g * np.maximum(var, 0.0) + pooled) / (g + 1.0), 0.0))
+        sigma = np.maximum(sigma, _DUR_SIGMA_FLOOR)
+        pi = (st.first + 1.0) / (st.first + 1.0).sum()
+        if k > 1:
+            a = st.trans + 1.0
+            np.fill_diagonal(a, 0.0)
+            log_a = np.log(np.where(a > 0, a / a.sum(axis=1, keepdims=True), 1.0))
+            np.fill_diagonal(log_a, -np.inf)
+        else:
+            log_a = np.zeros((1, 1))
+        return _Params(mean, between, within, target, mu, sigma, np.log(pi), log_a)
+
+    def _start(self, Z) -> _Params:
+        """The unsupervised start: windows of ``_START_BINS`` bins as segments of one state."""
         w = max(self.min_bins_, min(_START_BINS, self.max_bins_))
         segs = []
         for z in Z:
@@ -254,92 +396,87 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
                 edges.pop()
             e = [0, *edges, len(z)]
             segs.append(list(zip(e[:-1], e[1:], strict=True)))
-        prior = self._from_segments(Z, segs)
-        prior.dur_mu, prior.dur_sigma = float(np.log(w)), 1.0
-        return prior
+        params = self._from_segmentation(Z, segs, [[0] * len(ss) for ss in segs], 1)
+        params.dur_mu, params.dur_sigma = np.array([np.log(w)]), np.array([1.0])
+        return params
 
     # -------------------------------------------------------- inference
-    def _scores(self, prior: _Prior, z: np.ndarray, lat: Lattice, weight: float):
-        """Score of every lattice segment (n_segments,) and the per-bin terms (a float)."""
-        rot, lam, chol = prior.rotation(weight)
-        u = (z - prior.mean) @ rot.T
-        c = np.vstack([np.zeros((1, u.shape[1])), np.cumsum(u, axis=0)])
-        length = lat.seg_length.astype(np.float64)
-        sc = segment_log_marginal(c[lat.seg_end] - c[lat.seg_start], length, lam)
-        sc = sc + prior.duration(length)
+    def _scores(self, params: _Params, z: np.ndarray, lat: Lattice, weight: float) -> np.ndarray:
+        """Log-score (n_segments, K) of every lattice segment under every state (docstring)."""
         f = z.shape[1]
-        logdet = 2.0 * np.sum(np.log(np.diag(chol)))
-        per_bin = -0.5 * float(np.sum(u * u)) - len(z) * 0.5 * weight * (
-            f * np.log(2 * np.pi) + logdet
-        )
-        return sc, per_bin
-
-    def _posterior(self, prior: _Prior, z: np.ndarray, weight: float):
-        lat = self._lattice(len(z))
-        sc, per_bin = self._scores(prior, z, lat, weight)
-        log_z, gamma, _, _ = lat.forward_backward(sc[:, None], *_NO_STATE)
-        return lat, float(log_z[0]) + per_bin, gamma[:, 0]
-
-    def _viterbi(self, prior: _Prior, z: np.ndarray, weight: float):
-        lat = self._lattice(len(z))
-        sc, _ = self._scores(prior, z, lat, weight)
-        paths, _ = lat.viterbi(sc[:, None], *_NO_STATE)
-        return lat.boundaries(paths[0]), [0 for _ in paths[0]]
-
-    def _log_prior(self, prior: _Prior) -> float:
-        """Log-density (up to a constant) of the shrinkage priors on ``W`` and ``B``."""
-        lam = float(self.cov_prior_strength)
-        out = 0.0
-        for cov in (prior.within, prior.between):
-            _, logdet = np.linalg.slogdet(cov)
-            out += -0.5 * lam * (logdet + np.trace(np.linalg.inv(cov)))
+        length = lat.seg_length.astype(np.float64)
+        out = params.duration(length)
+        for k in range(params.k):
+            rot, lam, logdet = params.rotation(k, weight)
+            u = (z - params.mean[k]) @ rot.T
+            q = -0.5 * np.sum(u * u, axis=1) - 0.5 * weight * (f * np.log(2 * np.pi) + logdet)
+            cu = np.vstack([np.zeros((1, f)), np.cumsum(u, axis=0)])
+            cq = np.concatenate([[0.0], np.cumsum(q)])
+            out[:, k] += cq[lat.seg_end] - cq[lat.seg_start]
+            out[:, k] += segment_log_marginal(cu[lat.seg_end] - cu[lat.seg_start], length, lam)
         return out
 
-    def _em(self, prior: _Prior, Z, weight: float | None = None):
-        """EM over the segmentation and the segment means (module docstring)."""
-        w = self.emission_weight_ if weight is None else float(weight)
+    def _posterior(self, params: _Params, z: np.ndarray, weight: float):
+        lat = self._lattice(len(z))
+        sc = self._scores(params, z, lat, weight)
+        log_z, gamma, first, xi = lat.forward_backward(sc, params.log_pi, params.log_a)
+        return lat, float(log_z[0]), gamma, first, xi
+
+    def _viterbi(self, params: _Params, z: np.ndarray, weight: float):
+        lat = self._lattice(len(z))
+        sc = self._scores(params, z, lat, weight)
+        paths, _ = lat.viterbi(sc, params.log_pi, params.log_a)
+        return lat.boundaries(paths[0]), [lab for _, lab in paths[0]]
+
+    def _log_prior(self, params: _Params) -> float:
+        """Log-density (up to a constant) of the priors the M-step maximises."""
         lam = float(self.cov_prior_strength)
+        out = float(np.sum(params.log_pi))
+        if params.k > 1:
+            off = ~np.eye(params.k, dtype=bool)
+            out += float(np.sum(params.log_a[off]))
+        eye = np.eye(params.mean.shape[1])
+        for j in range(params.k):
+            for cov, tgt, strength in (
+                (params.within[j], eye, lam),
+                (params.between[j], params.target[j], lam if params.k == 1 else _BETWEEN_PSEUDO),
+            ):
+                _, logdet = np.linalg.slogdet(cov)
+                out += -0.5 * strength * (logdet + np.trace(np.linalg.solve(cov, tgt)))
+        return out
+
+    def _em(self, params: _Params, Z, weight: float | None = None):
+        """EM over the segmentation, its states and the segment means (module docstring)."""
+        w = self.emission_weight_ if weight is None else float(weight)
         f = Z[0].shape[1]
         n_bins = sum(len(z) for z in Z)
         history = []
         for _ in range(int(self.n_iter) + 1):
-            rot, lam_d, _ = prior.rotation(w)
-            back = np.linalg.inv(rot)  # mu - m = back @ nu
-            total = self._log_prior(prior)
-            e_n = 0.0
-            s_mu = np.zeros(f)
-            s_mumu = np.zeros((f, f))
-            s_within = np.zeros((f, f))
-            s_ll, s_ll2 = 0.0, 0.0
+            st = _Stats(params.k, f)
+            total = self._log_prior(params)
+            rots = [params.rotation(k, w) for k in range(params.k)]
+            backs = [np.linalg.inv(rot) for rot, _, _ in rots]
             for z in Z:
-                lat, lz, gamma = self._posterior(prior, z, w)
+                lat, lz, gamma, first, xi = self._posterior(params, z, w)
                 total += lz
-                keep = gamma > 1e-10
-                g = gamma[keep]
-                st, en = lat.seg_start[keep], lat.seg_end[keep]
-                length = (en - st).astype(np.float64)
-                cz = np.vstack([np.zeros((1, f)), np.cumsum(z, axis=0)])
-                ybar = (cz[en] - cz[st]) / length[:, None]
-                u_sum = (ybar - prior.mean) @ rot.T * length[:, None]
-                # the posterior of nu per segment: mean lam S / (1 + L lam), var lam / (1 + L lam)
-                denom = 1.0 + length[:, None] * lam_d
-                nu = lam_d * u_sum / denom
-                var = lam_d / denom
-                mu = prior.mean + nu @ back.T
-                # E[mu mu^T] (about 0) summed with the weights g
-                cov_nu = back @ ((g[:, None] * var).sum(axis=0)[:, None] * back.T)
-                e_n += g.sum()
-                s_mu += g @ mu
-                s_mumu += (mu * g[:, None]).T @ mu + cov_nu
-                # within: sum_b (y_b - mu)(y_b - mu)^T = sum y y^T - 2 L ybar mu^T + L E[mu mu^T]
-                gl = g * length
-                cross = (ybar * gl[:, None]).T @ mu
-                v_sum = (gl[:, None] * var).sum(axis=0)
-                mm = (mu * gl[:, None]).T @ mu + back @ (v_sum[:, None] * back.T)
-                s_within += z.T @ z - cross - cross.T + mm
-                ll = np.log(length)
-                s_ll += float(g @ ll)
-                s_ll2 += float(g @ ll**2)
+                st.first += first
+                st.trans += xi
+                c = _cumulative(z)
+                for k, (rot, lam_d, _) in enumerate(rots):
+                    keep = gamma[:, k] > 1e-10
+                    g = gamma[keep, k]
+                    s, e = lat.seg_start[keep], lat.seg_end[keep]
+                    length = (e - s).astype(np.float64)
+                    u_sum = (c[0][e] - c[0][s] - length[:, None] * params.mean[k]) @ rot.T
+                    # the posterior of nu = T (mu - m): mean lam S / (1 + L lam),
+                    # variance lam / (1 + L lam)
+                    denom = 1.0 + length[:, None] * lam_d
+                    back = backs[k]
+                    mu = params.mean[k] + (lam_d * u_sum / denom) @ back.T
+                    var = lam_d / denom
+                    v_g = back @ ((g @ var)[:, None] * back.T)
+                    v_gl = back @ (((g * length) @ var)[:, None] * back.T)
+                    st.add(k, g, c, s, e, mu, (v_g, v_gl))
             if not np.isfinite(total):
                 raise ValueError("the change-point HSMM reached a non-finite likelihood")
             history.append(total)
@@ -347,50 +484,28 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
                 break
             if len(history) > int(self.n_iter):
                 break
-            m = s_mu / e_n
-            between = (s_mumu - e_n * np.outer(m, m) + lam * np.eye(f)) / (e_n + lam)
-            within = (w * s_within + lam * np.eye(f)) / (w * n_bins + lam)
-            dmu = s_ll / e_n
-            dsig = np.sqrt(max(s_ll2 / e_n - dmu**2, _DUR_SIGMA_FLOOR**2))
-            prior = _Prior(m, between, within, dmu, dsig)
-        return prior, history
+            params = self._m_step(st, params.target, w, st.n_bins)
+        return params, history
 
     # --------------------------------------------------------- state I/O
-    def _store(self, prior: _Prior) -> None:
-        self.prior_mean_ = prior.mean
-        self.between_ = prior.between
-        self.within_ = prior.within
-        self.dur_mu_ = np.array([prior.dur_mu])
-        self.dur_sigma_ = np.array([prior.dur_sigma])
+    _STATE = ("mean", "between", "within", "target", "dur_mu", "dur_sigma", "log_pi", "log_a")
 
-    def _model(self) -> _Prior:
-        return _Prior(
-            self.prior_mean_,
-            self.between_,
-            self.within_,
-            float(self.dur_mu_[0]),
-            float(self.dur_sigma_[0]),
-        )
+    def _store(self, params: _Params) -> None:
+        for name in self._STATE:
+            setattr(self, f"cp_{name}_", getattr(params, name))
 
-    def _decoded(self, X):
-        prior = self._model()
-        for x in X:
-            z = self._features(x)
-            if z is None:
-                yield x, None, [0]
-            else:
-                bins, states = self._viterbi(prior, z, self.emission_weight_)
-                yield x, bins, states
+    def _model(self) -> _Params:
+        return _Params(*(getattr(self, f"cp_{name}_") for name in self._STATE))
 
     def _predict_proba(self, X, dt):
-        prior = self._model()
+        params = self._model()
         out = []
         for x in X:
             prob = np.zeros(len(x))
             z = self._features(x)
             if z is not None:
-                lat, _, gamma = self._posterior(prior, z, self.emission_weight_)
-                p = np.bincount(lat.seg_start, weights=gamma, minlength=len(z) + 1)
+                lat, _, gamma, _, _ = self._posterior(params, z, self.emission_weight_)
+                p = np.bincount(lat.seg_start, weights=gamma.sum(axis=1), minlength=len(z) + 1)
                 edges = np.arange(1, len(z)) * self.bin_samples_
                 prob[edges] = np.clip(p[1 : len(z)], 0.0, 1.0)
             out.append(prob)
