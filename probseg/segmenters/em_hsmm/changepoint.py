@@ -70,6 +70,8 @@ _BETWEEN_FLOOR = 0.01
 #: pseudo-segments of a state's between-segment covariance prior (with states
 #: from labels; one state shrinks toward the identity by ``cov_prior_strength``)
 _BETWEEN_PSEUDO = 1.0
+#: most folds of the weight choice (leave-one-out up to this many training trajectories)
+_MAX_WEIGHT_FOLDS = 10
 
 
 def _sym(a: np.ndarray) -> np.ndarray:
@@ -312,25 +314,33 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
             Z, segs, [[idx[lab] for lab in lab_list] for lab_list in labels], len(names)
         )
 
+    @staticmethod
+    def _weight_folds(n: int) -> list[list[int]]:
+        """Folds of the weight choice: one trajectory each, or ten contiguous groups of them."""
+        if n <= _MAX_WEIGHT_FOLDS:
+            return [[i] for i in range(n)]
+        return [part.tolist() for part in np.array_split(np.arange(n), _MAX_WEIGHT_FOLDS)]
+
     def _from_segmentation(self, Z, segs, states, k: int) -> _Params:
         """The parameters of a hard segmentation (every segment's mean its bins' mean)."""
         f = Z[0].shape[1]
         st = _Stats(k, f)
         for z, ss, sts in zip(Z, segs, states, strict=True):
+            sts = np.asarray(sts, dtype=np.int64)
+            if len(sts):
+                st.first[sts[0]] += 1
+                change = sts[1:] != sts[:-1]
+                np.add.at(st.trans, (sts[:-1][change], sts[1:][change]), 1.0)
+            se = np.asarray(ss, dtype=np.int64).reshape(-1, 2)
+            keep = se[:, 1] > se[:, 0]
+            if not keep.any():
+                continue
             c = _cumulative(z)
-            prev = None
-            for (s, e), j in zip(ss, sts, strict=True):
-                if prev is None:
-                    st.first[j] += 1
-                elif prev != j:
-                    st.trans[prev, j] += 1
-                prev = j
-                if e <= s:
-                    continue
-                one = np.ones(1)
-                s_a, e_a = np.array([s]), np.array([e])
-                ybar = (c[0][e_a] - c[0][s_a]) / (e - s)
-                st.add(j, one, c, s_a, e_a, ybar)
+            s_a, e_a, j_a = se[keep, 0], se[keep, 1], sts[keep]
+            ybar = (c[0][e_a] - c[0][s_a]) / (e_a - s_a)[:, None]
+            for j in np.unique(j_a):
+                m = j_a == j
+                st.add(int(j), np.ones(int(m.sum())), c, s_a[m], e_a[m], ybar[m])
         lam = float(self.cov_prior_strength)
         if k == 1:
             target = np.eye(f)[None]

@@ -559,20 +559,26 @@ class StationaryHSMMSegmenter(Segmenter):
             return UNSUPERVISED_WEIGHT
         margin = self._margin(segs, dt)
         scores = np.zeros(len(WEIGHT_GRID))
-        for i in range(len(X)):
-            rest = [j for j in range(len(X)) if j != i]
+        for held in self._weight_folds(len(X)):
+            rest = [j for j in range(len(X)) if j not in held]
             model = self._from_labels(
                 [Z[j] for j in rest], [segs[j] for j in rest], [labels[j] for j in rest], names
             )
-            for g, w in enumerate(WEIGHT_GRID):
-                bins, _ = self._viterbi(model, Z[i], w)
-                pred = self._to_samples(bins, len(X[i]))
-                scores[g] += self._f_of(boundaries[i], pred, margin)
+            for i in held:
+                for g, w in enumerate(WEIGHT_GRID):
+                    bins, _ = self._viterbi(model, Z[i], w)
+                    pred = self._to_samples(bins, len(X[i]))
+                    scores[g] += self._f_of(boundaries[i], pred, margin)
         self.weight_scores_ = [float(s) for s in scores]
         best = np.flatnonzero(scores >= scores.max() - 1e-12)
         # ties go to the weight nearest the fixed one (in log)
         near = np.abs(np.log(np.asarray(WEIGHT_GRID)[best] / UNSUPERVISED_WEIGHT))
         return float(WEIGHT_GRID[int(best[np.argmin(near)])])
+
+    @staticmethod
+    def _weight_folds(n: int) -> list[list[int]]:
+        """The held-out trajectories of each fold of the weight choice: one each."""
+        return [[i] for i in range(n)]
 
     @staticmethod
     def _f_of(true, pred, margin) -> float:
