@@ -19,6 +19,9 @@ development machine:
         --seed 0 --threads 2 --out probseg/segmenters/neural/pretrained/general.npz
 
 (training time and validation F in ``docs/measured/pretrained/README.md``).
+``--corpus activity`` trains the activity detector instead
+(``pretrained/activity.npz``): :func:`probseg.activity_corpus.activity_corpus`,
+``features="activity"`` at a model rate of 0.1 s (:data:`ACTIVITY_SETTINGS`).
 ``--builtin-fraction 0`` trains on random libraries only: a detector that has
 never seen a task of the built-in libraries (the sandwich scene, LASA), for
 measuring on them without that overlap.
@@ -31,6 +34,7 @@ import sys
 import time
 from pathlib import Path
 
+from probseg.activity_corpus import activity_corpus
 from probseg.corpus import CorpusConfig, general_corpus
 from probseg.segmenters.neural import NeuralSegmenter
 
@@ -51,6 +55,10 @@ SETTINGS = {
 }
 #: the defaults of the command line (the shipped model's)
 DEFAULT_N_TASKS, DEFAULT_EPOCHS = 800, 8
+#: ``--corpus activity``: the activity detector's settings (the others as above).
+#: The model runs at 0.1 s, so its receptive field (253 steps) spans 25 s,
+#: several activities; its inputs are computed at the corpus' 0.02 s
+ACTIVITY_SETTINGS = {"features": "activity", "model_dt": 0.1}
 
 
 def main(argv=None) -> int:
@@ -77,6 +85,13 @@ def main(argv=None) -> int:
         default=CorpusConfig.blend_share,
         help="share of random-library tasks whose neighbours overlap (blended boundaries)",
     )
+    ap.add_argument(
+        "--corpus",
+        choices=("general", "activity"),
+        default="general",
+        help="general: probseg.corpus.general_corpus (movements); activity: "
+        "probseg.activity_corpus.activity_corpus (activities), with ACTIVITY_SETTINGS",
+    )
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
     if args.n_tasks < 2 or args.epochs < 1:
@@ -88,7 +103,10 @@ def main(argv=None) -> int:
     config = CorpusConfig(
         builtin_fraction=float(args.builtin_fraction), blend_share=float(args.blend_share)
     )
-    X, B, sources = general_corpus(args.n_tasks, seed=args.seed, config=config)
+    if args.corpus == "activity":
+        X, B, _ = activity_corpus(args.n_tasks, seed=args.seed)
+    else:
+        X, B, _ = general_corpus(args.n_tasks, seed=args.seed, config=config)
     t_corpus = time.perf_counter() - t0
     n_steps = sum(len(x) for x in X)
     print(
@@ -97,6 +115,8 @@ def main(argv=None) -> int:
         flush=True,
     )
     settings = SETTINGS | {"width": args.width, "depth": args.depth}
+    if args.corpus == "activity":
+        settings |= ACTIVITY_SETTINGS
     seg = NeuralSegmenter(
         **settings,
         epochs=args.epochs,

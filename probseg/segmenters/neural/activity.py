@@ -38,10 +38,18 @@ from __future__ import annotations
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
+from ...signal import resample
 from .general import standardised_columns
 from .inputs import PERIODIC_LAGS_S, PERIODIC_WINDOW_S, periodicity
 
-__all__ = ["ACTIVITY_CHANNELS", "SMOOTH_S", "WINDOWS_S", "activity_features"]
+__all__ = [
+    "ACTIVITY_CHANNELS",
+    "FINEST_DT",
+    "SMOOTH_S",
+    "WINDOWS_S",
+    "activity_at_rate",
+    "activity_features",
+]
 
 #: half-windows (seconds) of the two-sided contrasts
 WINDOWS_S = (0.5, 1.0, 2.0, 4.0)
@@ -124,3 +132,36 @@ def activity_features(x: np.ndarray, dt: float, window: int | None = None) -> np
     per = periodicity(v, max(3, int(round(PERIODIC_WINDOW_S * per_s))), lags)
     channels.append(per[:, 0])
     return np.stack(channels, axis=1).astype(np.float32)
+
+
+#: the finest period the channels are computed at (a faster recording is
+#: resampled to it first: an oscillation of the body is far slower)
+FINEST_DT = 0.02
+
+
+def activity_at_rate(x: np.ndarray, dt: float | None, model_dt: float | None, window=None):
+    """:func:`activity_features` of ``x`` (period ``dt``) on the model's grid (period ``model_dt``).
+
+    The channels are computed at ``dt`` (or at :data:`FINEST_DT` when ``dt``
+    is finer) and interpolated onto the samples that
+    :func:`probseg.signal.resample` from ``dt`` to ``model_dt`` would give,
+    so that the output has the same length as the resampled trajectory.
+    Without a rate (``dt`` or ``model_dt`` None) the channels are those of
+    ``x`` itself, with ``window`` samples standing for 0.5 s.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    if dt is None or model_dt is None:
+        return activity_features(x, 1.0, window=window or 25)
+    n_out = int(np.floor((len(x) - 1) * dt / model_dt + 1e-9)) + 1
+    fine = dt
+    if dt < FINEST_DT and not np.isclose(dt, FINEST_DT):
+        x = resample(x, dt, FINEST_DT)
+        fine = FINEST_DT
+    f = activity_features(x, fine)
+    if np.isclose(fine, model_dt) and len(f) == n_out:
+        return f
+    src = np.arange(len(f)) * fine
+    dst = np.arange(n_out) * model_dt
+    return np.stack([np.interp(dst, src, f[:, j]) for j in range(f.shape[1])], axis=1).astype(
+        np.float32
+    )

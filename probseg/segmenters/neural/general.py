@@ -179,6 +179,10 @@ def features(x, dt, kind="kinematic", window=None, signals="components", positio
     (which reads every column alike: ``signals`` and ``positions`` do not apply)."""
     if kind == "general":
         return general_features(x, dt, window)
+    if kind == "activity":
+        from .activity import activity_features
+
+        return activity_features(x, dt, window)
     return inputs.features(x, dt, kind, window, signals, positions)
 
 
@@ -186,6 +190,8 @@ def n_features(kind, n_extra=0, signals="components", positions=3) -> int:
     """:func:`.inputs.n_features`, and :data:`GENERAL_CHANNELS` for ``"general"``."""
     if kind == "general":
         return GENERAL_CHANNELS
+    if kind == "activity":
+        return inputs.FEATURE_SETS["activity"]
     return inputs.n_features(kind, n_extra, signals, positions)
 
 

@@ -44,9 +44,17 @@ __all__ = [
 
 
 #: channels of every feature set for the three position columns alone
-#: (``"general"``: the channel-count-invariant set of :mod:`.general`, 13 channels
+#: (``"general"`` and ``"activity"``: the channel-count-invariant sets of
+#: :mod:`.general` and :mod:`.activity`, 13 and 15 channels
 #: for any number of columns, computed by :func:`.general.features`)
-FEATURE_SETS = {"kinematic": 10, "speed": 13, "motion": 10, "periodic": 15, "general": 13}
+FEATURE_SETS = {
+    "kinematic": 10,
+    "speed": 13,
+    "motion": 10,
+    "periodic": 15,
+    "general": 13,
+    "activity": 15,
+}
 #: the first columns of a Cartesian trajectory are its x y z positions; any
 #: further columns are extra signals (a force, a gripper opening), see
 #: :func:`features` and :func:`position_columns_of`
@@ -282,7 +290,7 @@ def features(
     if kind not in _PER_POSITION:
         raise ValueError(
             f"features must be one of {tuple(_PER_POSITION)} here; got {kind!r}"
-            + (" (computed by .general.features)" if kind == "general" else "")
+            + (" (computed by .general.features)" if kind in ("general", "activity") else "")
         )
     p = _checked_positions(positions)
     x = np.asarray(x)
@@ -343,7 +351,7 @@ def n_features(
     if kind not in _PER_POSITION:
         raise ValueError(
             f"features must be one of {tuple(_PER_POSITION)} here; got {kind!r}"
-            + (" (computed by .general.features)" if kind == "general" else "")
+            + (" (computed by .general.features)" if kind in ("general", "activity") else "")
         )
     if signals not in SIGNAL_MODES:
         raise ValueError(f"signals must be one of {SIGNAL_MODES}; got {signals!r}")

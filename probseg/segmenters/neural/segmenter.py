@@ -17,6 +17,7 @@ import numpy as np
 
 from ..._validation import seconds_to_samples
 from ..base import Segmenter, checked_boundaries, peaks_to_boundaries, resample
+from .activity import activity_at_rate
 from .decoding import decode_outputs
 from .ensemble import fit_members, member_specs, mix_outputs
 from .general import features, n_features, pretrained_path, warm_start_state
@@ -79,13 +80,17 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
     seed : int
     progress : bool
         Show tqdm progress bars.
-    features : {"auto", "kinematic", "speed", "motion", "periodic", "general"}
+    features : {"auto", "kinematic", "speed", "motion", "periodic", "general", "activity"}
         Input channels (see :func:`features`). ``"general"``: the channels of
         :func:`~.general.general_features`, which do not depend on the number,
         order, units or scale of the columns; such a detector fits and
         predicts on trajectories of any channel counts (``any_dofs``; every
         column is read alike, ``position_columns`` and ``signals`` do not
-        apply). ``"auto"``: ``"kinematic"``
+        apply). ``"activity"``: the same for the channels of
+        :func:`~.activity.activity_features`, contrasts of the seconds before
+        and after every step, computed at the data's rate (for recordings cut
+        at changes of activity; run it at a ``model_dt`` of 0.1 s or so).
+        ``"auto"``: ``"kinematic"``
         for :meth:`fit` (the paper's synthetic protocol, as in its Table 1)
         and ``"periodic"`` for :meth:`fit_recordings`, where real speeds
         differ in scale from stitched ones and a periodic phase must be told
@@ -280,8 +285,8 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
 
     @property
     def any_dofs(self) -> bool:
-        """Fits and predicts on trajectories of any channel counts (``features="general"``)."""
-        return self._feature_kind() == "general"
+        """Fits and predicts on trajectories of any channel counts (general, activity)."""
+        return self._feature_kind() in ("general", "activity")
 
     # --------------------------------------------------------------- setup
     def _validate(self) -> None:
@@ -325,6 +330,8 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
         step = self.model_dt_ if self.model_dt_ is not None else 1.0
         window = None if self.model_dt_ is not None else 25
         kind, p = self._feature_kind(), self._positions()
+        if kind == "activity":  # computed at the data's rate, then on the model's grid
+            return [activity_at_rate(x, dt, self.model_dt_, window) for x in X]
         return [
             features(self._to_model_rate(x, dt), step, kind, window, self.signals, p) for x in X
         ]
@@ -407,14 +414,12 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
         self.dt_fit_ = dt
         self.grammar_ = None
         Xm, Bm = self._at_model_rate(X, boundaries, dt)
-        step = self.model_dt_ if self.model_dt_ is not None else 1.0
-        window = None if self.model_dt_ is not None else 25
         if self.features == "auto":
             self.features_ = auto_features
         else:
             self.features_ = self.features
         p = self._positions()
-        raw = [features(x, step, self.features_, window, self.signals, p) for x in Xm]
+        raw = self._features_at_model_rate(X, dt)
         if warm is None:
             cat = np.concatenate(raw)
             self.feat_mean_ = cat.mean(axis=0).astype(np.float32)
