@@ -146,3 +146,29 @@ def test_activity_detector_trains_predicts_any_channel_count_and_saves(tmp_path)
     back = NeuralSegmenter.load(tmp_path / "act.npz")
     for u, v in zip(back.predict(other, dt=DT), pred, strict=True):
         np.testing.assert_array_equal(u, v)
+
+
+# ------------------------------------------------------- the shipped activity detector
+def test_shipped_activity_detector_segments_held_out_corpus_recordings():
+    from probseg.metrics import f_score
+    from probseg.segmenters import get_segmenter
+
+    seg = NeuralSegmenter.pretrained("activity")
+    assert seg.features == "activity" and seg.model_dt == 0.1 and seg.any_dofs
+    # recordings of a seed the shipped model never saw (it was trained on seed 0)
+    X, B, _ = activity_corpus(12, seed=123)
+    pred = seg.predict(X, dt=DT)
+    assert f_score(B, pred, margin=int(0.5 / DT)).f >= 0.8
+    zs = get_segmenter("neural_pretrained", name="activity", threads=1).fit(X[:1], dt=DT)
+    np.testing.assert_array_equal(zs.predict(X[:1], dt=DT)[0], pred[0])
+
+
+def test_pretrain_script_activity_corpus(tmp_path, capsys):
+    from benchmarks import pretrain
+
+    out = tmp_path / "a.npz"
+    args = ["--corpus", "activity", "--n-tasks", "6", "--epochs", "1", "--out", str(out)]
+    assert pretrain.main([*args, "--width", "8", "--depth", "2", "--threads", "1"]) == 0
+    assert "validation F" in capsys.readouterr().out
+    seg = NeuralSegmenter.load(out)
+    assert seg.features == "activity" and seg.model_dt == 0.1

@@ -262,8 +262,9 @@ def test_features_of_any_number_of_position_columns():
     rng = np.random.default_rng(1)
     q = np.cumsum(rng.standard_normal((300, 5)), axis=0)  # five joint angles
     per = {"kinematic": (3, 1), "speed": (3, 4), "motion": (2, 4), "periodic": (3, 6)}
-    # "general" reads every column alike, whatever their number: tests/test_pretrained.py
-    assert set(FEATURE_SETS) - set(per) == {"general"}
+    # "general" and "activity" read every column alike, whatever their number:
+    # tests/test_pretrained.py, tests/test_activity.py
+    assert set(FEATURE_SETS) - set(per) == {"general", "activity"}
     for kind in per:
         a, b = per[kind]
         f = features(q, 0.02, kind, positions=5)

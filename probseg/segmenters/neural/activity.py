@@ -10,7 +10,7 @@ step differs from the recording *after* it, over windows of several seconds,
 so that a network reads a change of activity directly, whatever the number
 of columns, their order, units or scale:
 
-* ``z``: the columns standardised as in :func:`.general.standardised_columns`
+* ``z``: the columns standardised as in :func:`.inputs.standardised_columns`
   (``D'`` of them); ``v``: their velocity after a Gaussian smoothing of
   :data:`SMOOTH_S`; ``s = |v| / sqrt(D')``, the speed;
 * two channels of the level of activity: ``log`` of the running mean of ``s``
@@ -39,8 +39,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
 from ...signal import resample
-from .general import standardised_columns
-from .inputs import PERIODIC_LAGS_S, PERIODIC_WINDOW_S, periodicity
+from .inputs import PERIODIC_LAGS_S, PERIODIC_WINDOW_S, periodicity, standardised_columns
 
 __all__ = [
     "ACTIVITY_CHANNELS",

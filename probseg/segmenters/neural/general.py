@@ -41,7 +41,14 @@ import numpy as np
 from scipy.ndimage import maximum_filter1d
 
 from . import inputs
-from .inputs import PERIODIC_LAGS_S, PERIODIC_WINDOW_S, periodicity
+from .activity import activity_features
+from .inputs import (
+    NOISE_FLOOR,
+    PERIODIC_LAGS_S,
+    PERIODIC_WINDOW_S,
+    periodicity,
+    standardised_columns,
+)
 
 __all__ = [
     "GENERAL_CHANNELS",
@@ -56,12 +63,8 @@ __all__ = [
 
 #: channels of :func:`general_features`, whatever the number of columns
 GENERAL_CHANNELS = 13
-#: a column's scale is at least this many times its estimated sensor noise (the
-#: velocity of noise of deviation ``s`` is about ``0.7 s / dt``, 35 s per second at
-#: 0.02 s: the floor keeps a still, noisy column's below 0.4 spreads per second)
-NOISE_FLOOR = 100.0
 #: shipped pretrained detectors: name -> file inside the package
-PRETRAINED = {"general": "general.npz"}
+PRETRAINED = {"general": "general.npz", "activity": "activity.npz"}
 #: direction-change lags (seconds)
 _TURN_LAGS_S = (0.1, 0.3)
 
@@ -72,33 +75,6 @@ def _running_mean(a: np.ndarray, w: int) -> np.ndarray:
         return a
     c = np.cumsum(np.pad(a, (w // 2 + 1, w - 1 - w // 2), mode="edge"))
     return (c[w:] - c[:-w])[: len(a)] / w
-
-
-def standardised_columns(x: np.ndarray) -> np.ndarray:
-    """The non-constant columns of ``x``, each minus its mean over its floored scale.
-
-    The scale is the larger of the column's standard deviation and
-    :data:`NOISE_FLOOR` times its noise, the median absolute third difference
-    over ``0.6745 sqrt(20)`` (white noise of deviation ``s`` has third
-    differences of deviation ``sqrt(20) s``; a smooth movement has small ones). Columns
-    whose spread is within rounding of their magnitude are left out; at least
-    one (zero) column is returned.
-    """
-    x = np.asarray(x, dtype=np.float64)
-    xc = x - x.mean(axis=0, keepdims=True)
-    std = xc.std(axis=0)
-    if len(x) > 3:
-        # white noise of deviation s gives third differences of deviation sqrt(20) s;
-        # the median leaves out the few steps where the movement itself bends
-        noise = np.median(np.abs(np.diff(x, 3, axis=0)), axis=0) / (0.6745 * np.sqrt(20.0))
-    else:
-        noise = np.zeros(x.shape[1])
-    still = std <= 1e-9 * (np.abs(x).max(axis=0) + 1e-300)
-    scale = np.maximum(std, NOISE_FLOOR * noise)
-    keep = ~still
-    if not keep.any():
-        return np.zeros((len(x), 1))
-    return xc[:, keep] / scale[keep]
 
 
 def _relative(a: np.ndarray) -> np.ndarray:
@@ -176,12 +152,11 @@ def general_features(x: np.ndarray, dt: float, window: int | None = None) -> np.
 
 def features(x, dt, kind="kinematic", window=None, signals="components", positions=3):
     """:func:`.inputs.features`, and with ``kind="general"`` :func:`general_features`
-    (which reads every column alike: ``signals`` and ``positions`` do not apply)."""
+    or ``kind="activity"`` :func:`.activity.activity_features` (which read every
+    column alike: ``signals`` and ``positions`` do not apply)."""
     if kind == "general":
         return general_features(x, dt, window)
     if kind == "activity":
-        from .activity import activity_features
-
         return activity_features(x, dt, window)
     return inputs.features(x, dt, kind, window, signals, positions)
 

@@ -32,6 +32,7 @@ import numpy as np
 
 __all__ = [
     "FEATURE_SETS",
+    "NOISE_FLOOR",
     "PERIODIC_LAGS_S",
     "PERIODIC_WINDOW_S",
     "POSITION_COLUMNS",
@@ -40,6 +41,7 @@ __all__ = [
     "n_features",
     "periodicity",
     "position_columns_of",
+    "standardised_columns",
 ]
 
 
@@ -110,6 +112,39 @@ def position_columns_of(setting, n_columns: int, space: str = "cartesian") -> in
             f"positions; the data have {n} column(s)"
         )
     return int(setting)
+
+
+#: a column's scale is at least this many times its estimated sensor noise (the
+#: velocity of noise of deviation ``s`` is about ``0.7 s / dt``, 35 s per second at
+#: 0.02 s: the floor keeps a still, noisy column's below 0.4 spreads per second)
+NOISE_FLOOR = 100.0
+
+
+def standardised_columns(x: np.ndarray) -> np.ndarray:
+    """The non-constant columns of ``x``, each minus its mean over its floored scale.
+
+    The scale is the larger of the column's standard deviation and
+    :data:`NOISE_FLOOR` times its noise, the median absolute third difference
+    over ``0.6745 sqrt(20)`` (white noise of deviation ``s`` has third
+    differences of deviation ``sqrt(20) s``; a smooth movement has small ones). Columns
+    whose spread is within rounding of their magnitude are left out; at least
+    one (zero) column is returned.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    xc = x - x.mean(axis=0, keepdims=True)
+    std = xc.std(axis=0)
+    if len(x) > 3:
+        # white noise of deviation s gives third differences of deviation sqrt(20) s;
+        # the median leaves out the few steps where the movement itself bends
+        noise = np.median(np.abs(np.diff(x, 3, axis=0)), axis=0) / (0.6745 * np.sqrt(20.0))
+    else:
+        noise = np.zeros(x.shape[1])
+    still = std <= 1e-9 * (np.abs(x).max(axis=0) + 1e-300)
+    scale = np.maximum(std, NOISE_FLOOR * noise)
+    keep = ~still
+    if not keep.any():
+        return np.zeros((len(x), 1))
+    return xc[:, keep] / scale[keep]
 
 
 #: ``"periodic"`` features: window and lags of the local autocorrelation (seconds)
