@@ -88,6 +88,7 @@ _REGISTRY: dict[str, str] = {
     "em_changepoint": "probseg.segmenters.em_hsmm.changepoint:ChangepointHSMMSegmenter",
     "neural_pretrained": "probseg.segmenters.neural.pretrained:ZeroShotSegmenter",
     "neural_calibrated": "probseg.segmenters.neural.pretrained:CalibratedSegmenter",
+    "neural_finetuned": "probseg.segmenters.neural.pretrained.finetune:FineTunedSegmenter",
     "closed_loop": "probseg.segmenters.closed_loop:ClosedLoopSegmenter",
 }
 
