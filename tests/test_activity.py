@@ -172,3 +172,59 @@ def test_pretrain_script_activity_corpus(tmp_path, capsys):
     assert "validation F" in capsys.readouterr().out
     seg = NeuralSegmenter.load(out)
     assert seg.features == "activity" and seg.model_dt == 0.1
+
+
+# ------------------------------------------------------- fine-tuning a shipped detector
+def _recording_set(n: int, seed: int):
+    from probseg.recording_set import Recording, RecordingSet
+
+    cfg = ActivityConfig(channels=(3, 3), segments=(3, 4), duration_s=(2.0, 6.0))
+    X, B, K = activity_corpus(n, seed=seed, config=cfg)
+    recs = [
+        Recording.from_boundaries(f"r{i}", x, b, labels=k)
+        for i, (x, b, k) in enumerate(zip(X, B, K, strict=True))
+    ]
+    return RecordingSet(recs, dt=DT, space="joint")
+
+
+def test_fine_tuning_trains_the_shipped_network_on_the_mixture_then_calibrates():
+    import torch
+
+    from probseg.segmenters import get_segmenter
+
+    rs = _recording_set(4, seed=40)
+    seg = get_segmenter(
+        "neural_finetuned", epochs=1, n_spliced=6, n_augmented=4, n_corpus=3, threads=1
+    )
+    shipped = NeuralSegmenter.pretrained("activity")
+    seg.fit_recordings(rs, indices=[0, 1, 2])
+    assert seg.n_finetune_["spliced"] == 6 and seg.n_finetune_["corpus"] == 3
+    assert 1 <= seg.n_finetune_["augmented"] <= 4
+    assert "calibrate" in seg.calibrated_on_ and seg.n_dofs_ == 3
+    # trained further: the weights moved; the feature standardisation is the shipped one
+    a, b = seg.net_.state_dict(), shipped.net_.state_dict()
+    assert not all(torch.equal(a[k], b[k]) for k in a)
+    np.testing.assert_array_equal(seg.feat_mean_, shipped.feat_mean_)
+    pred = seg.predict([rs.recordings[3].data], dt=DT)[0]
+    assert np.all((pred > 0) & (pred < rs.recordings[3].n_steps))
+    with pytest.raises(ValueError, match="unlabelled"):
+        seg.fit_recordings(rs, unlabelled=True)
+
+
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        ({"epochs": 0}, "epochs must be"),
+        ({"n_corpus": -1}, "n_corpus must be"),
+        ({"lr": 0.0}, "lr"),
+    ],
+)
+def test_fine_tuning_refuses_bad_settings(kwargs, match):
+    from probseg.segmenters import get_segmenter
+
+    rs = _recording_set(2, seed=41)
+    with pytest.raises(ValueError, match=match):
+        get_segmenter("neural_finetuned", threads=1, **kwargs).fit_recordings(rs)
+    empty = get_segmenter("neural_finetuned", threads=1, n_spliced=0, n_augmented=0, n_corpus=0)
+    with pytest.raises(ValueError, match="mixture is empty"):
+        empty.fit_recordings(rs)
