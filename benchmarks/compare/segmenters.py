@@ -31,7 +31,8 @@ class Entry:
 
 
 def default_segmenters() -> list[str]:
-    """Registered segmenters that can be imported, are not ``slow`` and not ``composite``."""
+    """Registered segmenters that can be imported, are not ``slow`` and not ``composite``,
+    and do not opt out of the default set (``in_default_set = False``)."""
     from probseg.segmenters.base import available_segmenters, segmenter_class
 
     out = []
@@ -41,7 +42,9 @@ def default_segmenters() -> list[str]:
         except KeyError as exc:
             warnings.warn(f"segmenter {name!r} left out of the default set: {exc}", stacklevel=2)
             continue
-        if not getattr(cls, "slow", False) and not getattr(cls, "composite", False):
+        if getattr(cls, "slow", False) or getattr(cls, "composite", False):
+            continue
+        if getattr(cls, "in_default_set", True):
             out.append(name)
     return out
 

@@ -62,6 +62,9 @@ class FineTunedSegmenter(ZeroShotSegmenter):
     #: (shorter recordings at a coarser rate pass this check; the network's own
     #: check then names the steps it needs)
     min_length = 80
+    #: not in ``benchmarks.compare``'s default set: a training job per fold, for
+    #: real recordings (on generated tasks the ``neural`` row trains already)
+    in_default_set = False
 
     def __init__(
         self,
