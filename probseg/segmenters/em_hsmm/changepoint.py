@@ -1,52 +1,61 @@
-"""A semi-Markov change-point model: every segment an activity of its own.
+"""A semi-Markov model in which every segment draws a mean of its own.
 
-:class:`~.stationary.StationaryHSMMSegmenter` gives each *state* a Gaussian
-over the bins, so a segment must look like one of a finite set of states
-seen in training. Where the labels do not name the same activity across
-recordings (per-trial state numbers), or a held-out recording shows an
-activity no training recording has, there is no such state.
-:class:`ChangepointHSMMSegmenter` drops the state identity and keeps what a
-change of activity is: the bins of one segment scatter around a mean of
-their own, and the means of different segments differ. Over the same bin
-features (:func:`~.stationary.bin_features`) and the same regular lattice of
-bin edges:
+:class:`~.stationary.StationaryHSMMSegmenter` gives each *state* one fixed
+Gaussian over the bins, so a segment must look like one of the states seen in
+training. That fails where one label covers an activity done at different
+postures or paces, where the labels are per-trial state numbers that do not
+name the same activity across recordings, and where a held-out recording
+shows levels no training recording had. :class:`ChangepointHSMMSegmenter`
+keeps what a change of activity is: the bins of one segment scatter about a
+mean of their own, and the means of consecutive segments differ. Over the
+same bin features (:func:`~.stationary.bin_features`) and the same regular
+lattice of bin edges, state ``k`` of ``K``:
 
-* segment ``s`` draws its mean ``mu_s ~ N(m, B)`` (between segments), and its
-  bins ``y ~ N(mu_s, W)`` (within a segment), ``W`` and ``B`` full
-  covariances shared by all segments; its length ``L ~ LogNormal(d, s)``;
-* ``mu_s`` is summed out in closed form. With the bins tempered by the weight
-  ``w`` (as in ``em_stationary``) and ``u_b = sqrt(w) U^T A^{-1}(y_b - m)``
-  (``A A^T = W``, ``U diag(lam) U^T = w A^{-1} B A^{-T}``), a segment's
-  log-marginal is, up to terms summed over every bin (the same for every
-  segmentation), ``sum_d [lam_d S_d^2 / (2 (1 + L lam_d)) - log(1 + L lam_d) / 2]``
-  with ``S = sum_b u_b`` over its bins: one cumulative sum per recording
-  scores every segment of the lattice;
-* this is the product-partition model of Bayesian change-point detection
-  (Barry and Hartigan 1993; Fearnhead 2006) written as a one-state hidden
-  semi-Markov model, so the exact forward-backward and Viterbi of
-  :mod:`.lattice` apply unchanged.
+* a segment of state ``k`` draws its mean ``mu ~ N(m_k, B_k)`` (the law of
+  the state's segment means), its bins ``y ~ N(mu, W_k)`` (about that mean),
+  and its length ``L ~ LogNormal(d_k, s_k)``; the states follow a Markov
+  chain without self-transitions, as in ``em_stationary``;
+* ``mu`` is summed out in closed form. With the bins tempered by the weight
+  ``w`` (as in ``em_stationary``), ``u_b = sqrt(w) U^T A^{-1} (y_b - m_k)``
+  (``A A^T = W_k``, ``U diag(lam) U^T = w A^{-1} B_k A^{-T}``) and
+  ``S = sum_b u_b`` over the segment's bins, its log-marginal is
+  ``sum_b [-|u_b|^2 / 2 - w (F log 2 pi + log det W_k) / 2]
+  + sum_d [lam_d S_d^2 / (2 (1 + L lam_d)) - log(1 + L lam_d) / 2]``:
+  two cumulative sums per recording and state score every segment of the
+  lattice (:func:`segment_log_marginal`); the exact forward-backward and
+  Viterbi of :mod:`.lattice` apply unchanged;
+* ``B_k -> 0`` gives ``em_stationary``'s state; one state (``K = 1``) is the
+  product-partition model of Bayesian change-point detection (Barry and
+  Hartigan 1993; Fearnhead 2006) written as a semi-Markov model.
 
 Fitting
 -------
-``init="labels"`` (the default when labels are given): ``W`` is the pooled
-covariance of the labelled segments' bins around their own means, ``m`` and
-``B`` the mean and covariance of the segment means, the duration law the
-log-normal of the segment lengths (both covariances shrunk toward the
-identity by ``cov_prior_strength`` pseudo-observations). The labels' names
-are not used, only where they change. ``refine=True`` runs EM from there.
+``init="labels"`` (the default when boundaries are given), ``states="labels"``
+(the default): one state per training label. ``W_k`` is the covariance of its
+segments' bins about their own means, ``m_k`` and ``B_k`` the mean and the
+covariance of its segment means, shrunk by :data:`_BETWEEN_PSEUDO`
+pseudo-segment toward the spread of segment means pooled over the labels
+(itself shrunk toward :data:`_BETWEEN_FLOOR` times the identity), so that a
+label whose segments all look alike keeps a nearly fixed mean. Durations and
+transitions as in ``em_stationary``. ``states="none"`` (or boundaries without
+labels): one state for every segment, ``B`` shrunk toward the identity; the
+names are not used, only where they change. ``refine=True`` runs EM from
+the labelled start.
 
-``init="none"`` (the default without labels): EM from a start of windows of
-``_START_BINS`` bins (their within and between covariances), with the
-segmentation and every segment's mean latent. The E-step is the exact
-forward-backward over the lattice and the Gaussian posterior of each
-segment's mean; the M-step updates ``m``, ``B``, ``W`` and the duration law
-in closed form (MAP under the shrinkage priors). The tempered log-marginal
-plus the log-priors never decreases (tested).
+``init="none"`` (the default without boundaries): one state, EM from a start
+of windows of ``_START_BINS`` bins, with the segmentation and every
+segment's mean latent. The E-step is the exact forward-backward over the
+lattice and the Gaussian posterior of each segment's mean; the M-step updates
+the means, ``B``, ``W``, the durations and the transitions in closed form
+(MAP under the shrinkage priors). The tempered log-marginal plus the
+log-priors never decreases (tested; with several states the duration update
+is damped by a pseudo-segment, as in ``em_stationary``).
 
 ``emission_weight="auto"`` chooses ``w`` as in ``em_stationary``: leave one
-training trajectory out, the highest summed F at ``margin_s``, ties to the
-weight nearest ``UNSUPERVISED_WEIGHT``; without labels ``UNSUPERVISED_WEIGHT``.
-Prediction is the Viterbi segmentation; ``predict_proba`` the exact
+training trajectory out (ten contiguous folds beyond ten trajectories), the
+highest summed F at ``margin_s``, ties to the weight nearest
+``UNSUPERVISED_WEIGHT``; without labels ``UNSUPERVISED_WEIGHT``. Prediction is
+the Viterbi segmentation and its states' names; ``predict_proba`` the exact
 posterior probability that a segment starts at a bin edge.
 """
 
