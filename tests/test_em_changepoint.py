@@ -282,3 +282,16 @@ def test_bad_input():
     bad[0][5, 1] = np.nan
     with pytest.raises(ValueError, match="NaN|finite"):
         ChangepointHSMMSegmenter().fit(bad, dt=DT)
+
+
+def test_scores_in_chunks_equal_scores_at_once(monkeypatch):
+    import probseg.segmenters.em_hsmm.changepoint as cp
+
+    rng = np.random.default_rng(20)
+    params = _random_params(rng, 3, k=2)
+    z = rng.standard_normal((30, 3))
+    lat = grid_lattice(30, 1, 12)
+    seg = ChangepointHSMMSegmenter()
+    whole = seg._scores(params, z, lat, 0.4)
+    monkeypatch.setattr(cp, "_CHUNK", 7)
+    np.testing.assert_allclose(seg._scores(params, z, lat, 0.4), whole, rtol=1e-12, atol=1e-12)

@@ -81,6 +81,8 @@ _BETWEEN_FLOOR = 0.01
 _BETWEEN_PSEUDO = 1.0
 #: most folds of the weight choice (leave-one-out up to this many training trajectories)
 _MAX_WEIGHT_FOLDS = 10
+#: lattice segments scored at once (bounds the memory of the whitened sums)
+_CHUNK = 1 << 17
 
 
 def _sym(a: np.ndarray) -> np.ndarray:
@@ -432,7 +434,12 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
             cu = np.vstack([np.zeros((1, f)), np.cumsum(u, axis=0)])
             cq = np.concatenate([[0.0], np.cumsum(q)])
             out[:, k] += cq[lat.seg_end] - cq[lat.seg_start]
-            out[:, k] += segment_log_marginal(cu[lat.seg_end] - cu[lat.seg_start], length, lam)
+            # in chunks: a long recording has millions of lattice segments
+            for a in range(0, len(length), _CHUNK):
+                e, st = lat.seg_end[a : a + _CHUNK], lat.seg_start[a : a + _CHUNK]
+                out[a : a + _CHUNK, k] += segment_log_marginal(
+                    cu[e] - cu[st], length[a : a + _CHUNK], lam
+                )
         return out
 
     def _posterior(self, params: _Params, z: np.ndarray, weight: float):
