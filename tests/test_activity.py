@@ -228,3 +228,15 @@ def test_fine_tuning_refuses_bad_settings(kwargs, match):
     empty = get_segmenter("neural_finetuned", threads=1, n_spliced=0, n_augmented=0, n_corpus=0)
     with pytest.raises(ValueError, match="mixture is empty"):
         empty.fit_recordings(rs)
+
+
+def test_fine_tuning_on_a_folder_of_one_recording():
+    from probseg.segmenters import get_segmenter
+
+    rs = _recording_set(1, seed=42)
+    seg = get_segmenter("neural_finetuned", epochs=1, n_spliced=3, n_augmented=2, n_corpus=2)
+    seg.set_params(threads=1).fit_recordings(rs)
+    assert seg.n_finetune_["spliced"] == 3 and seg.is_fitted
+    x = rs.recordings[0].data
+    with pytest.raises(ValueError, match="at least"):
+        seg.predict([x[:20]], dt=DT)  # under the network's 8 steps at 0.1 s
