@@ -62,10 +62,9 @@ posterior probability that a segment starts at a bin edge.
 from __future__ import annotations
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
 
 from .lattice import Lattice
-from .stationary import UNSUPERVISED_WEIGHT, StationaryHSMMSegmenter, bin_features
+from .stationary import UNSUPERVISED_WEIGHT, StationaryHSMMSegmenter
 
 __all__ = ["ChangepointHSMMSegmenter", "segment_log_marginal"]
 
@@ -275,28 +274,8 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
         use_labels = self.init == "labels" or (self.init == "auto" and boundaries is not None)
         if use_labels and boundaries is None:
             raise ValueError("init='labels' needs training boundaries")
-        step = self._bin(X, boundaries if use_labels else None, dt)
-        for i, x in enumerate(X):
-            if len(x) < 2 * step:
-                raise ValueError(
-                    f"X[{i}] has {len(x)} samples; the change-point HSMM needs at least two "
-                    f"bins of {step} samples"
-                )
-        self.bin_samples_ = int(step)
-        vel = [
-            np.abs(np.gradient(gaussian_filter1d(x, max(step / 2, 1.0), axis=0), axis=0)) for x in X
-        ]
-        self.vel_scale_ = np.concatenate(vel).std(axis=0) + 1e-12
-        raw = [bin_features(x, step, self.vel_scale_) for x in X]
-        allf = np.concatenate(raw)
-        self.feat_mean_ = allf.mean(axis=0)
-        self.feat_scale_ = allf.std(axis=0) + 1e-9
-        Z = [(f - self.feat_mean_) / self.feat_scale_ for f in raw]
+        Z, segs = self._training_bins(X, boundaries if use_labels else None, dt, "change-point")
         if use_labels:
-            segs = [
-                self._bin_segments(b, len(x), len(z))
-                for x, b, z in zip(X, boundaries, Z, strict=True)
-            ]
             if self.states == "labels" and labels is not None:
                 labs = [list(lab) for lab in labels]
                 names = sorted({lab for lab_list in labs for lab in lab_list})

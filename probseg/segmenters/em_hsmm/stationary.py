@@ -344,28 +344,8 @@ class StationaryHSMMSegmenter(Segmenter):
             raise ValueError("init='labels' needs training boundaries (and labels)")
         if use_labels and labels is None:
             labels = [["segment"] * (len(b) + 1) for b in boundaries]
-        step = self._bin(X, boundaries if use_labels else None, dt)
-        for i, x in enumerate(X):
-            if len(x) < 2 * step:
-                raise ValueError(
-                    f"X[{i}] has {len(x)} samples; the stationary HSMM needs at least two "
-                    f"bins of {step} samples"
-                )
-        self.bin_samples_ = int(step)
-        vel = [
-            np.abs(np.gradient(gaussian_filter1d(x, max(step / 2, 1.0), axis=0), axis=0)) for x in X
-        ]
-        self.vel_scale_ = np.concatenate(vel).std(axis=0) + 1e-12
-        raw = [bin_features(x, step, self.vel_scale_) for x in X]
-        allf = np.concatenate(raw)
-        self.feat_mean_ = allf.mean(axis=0)
-        self.feat_scale_ = allf.std(axis=0) + 1e-9
-        Z = [(f - self.feat_mean_) / self.feat_scale_ for f in raw]
+        Z, segs = self._training_bins(X, boundaries if use_labels else None, dt, "stationary")
         if use_labels:
-            segs = [
-                self._bin_segments(b, len(x), len(z))
-                for x, b, z in zip(X, boundaries, Z, strict=True)
-            ]
             names = sorted({lab for lab_list in labels for lab in lab_list})
             self._set_limits([e - s for ss in segs for s, e in ss], Z, dt)
             weight = self._choose_weight(X, boundaries, labels, Z, segs, names, dt)
@@ -391,6 +371,36 @@ class StationaryHSMMSegmenter(Segmenter):
             self.n_primitives_ = model.k
             self.state_names_ = [f"state{k}" for k in range(model.k)]
         self._store(model)
+
+    def _training_bins(self, X, boundaries, dt, what: str):
+        """The standardised bin features of the training data, and its labelled segments in bins.
+
+        Sets ``bin_samples_``, ``vel_scale_``, ``feat_mean_`` and
+        ``feat_scale_``; ``segs`` is None without ``boundaries``.
+        """
+        step = self._bin(X, boundaries, dt)
+        for i, x in enumerate(X):
+            if len(x) < 2 * step:
+                raise ValueError(
+                    f"X[{i}] has {len(x)} samples; the {what} HSMM needs at least two "
+                    f"bins of {step} samples"
+                )
+        self.bin_samples_ = int(step)
+        vel = [
+            np.abs(np.gradient(gaussian_filter1d(x, max(step / 2, 1.0), axis=0), axis=0)) for x in X
+        ]
+        self.vel_scale_ = np.concatenate(vel).std(axis=0) + 1e-12
+        raw = [bin_features(x, step, self.vel_scale_) for x in X]
+        allf = np.concatenate(raw)
+        self.feat_mean_ = allf.mean(axis=0)
+        self.feat_scale_ = allf.std(axis=0) + 1e-9
+        Z = [(f - self.feat_mean_) / self.feat_scale_ for f in raw]
+        if boundaries is None:
+            return Z, None
+        segs = [
+            self._bin_segments(b, len(x), len(z)) for x, b, z in zip(X, boundaries, Z, strict=True)
+        ]
+        return Z, segs
 
     def _bin_segments(self, b, t: int, n: int) -> list[tuple[int, int]]:
         """Labelled segments in bins: edges rounded to the nearest bin edge, empty ones dropped."""

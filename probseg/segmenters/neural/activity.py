@@ -39,7 +39,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
 from ...signal import resample
-from .inputs import PERIODIC_LAGS_S, PERIODIC_WINDOW_S, periodicity, standardised_columns
+from .inputs import PERIODIC_LAGS_S, PERIODIC_WINDOW_S, periodicity, standardised_input
 
 __all__ = [
     "ACTIVITY_CHANNELS",
@@ -99,11 +99,7 @@ def activity_features(x: np.ndarray, dt: float, window: int | None = None) -> np
     -------
     ndarray, shape (T, ACTIVITY_CHANNELS), float32
     """
-    x = np.asarray(x, dtype=np.float64)
-    if x.ndim != 2 or x.shape[1] < 1:
-        raise ValueError(f"x must have shape (T, D) with D >= 1; got {x.shape}")
-    per_s = 1.0 / dt if window is None else window / 0.5
-    z = standardised_columns(x)
+    z, per_s = standardised_input(x, dt, window)
     t, d = z.shape
     sigma = max(SMOOTH_S * per_s, 0.5)
     zs = gaussian_filter1d(z, sigma, axis=0, mode="nearest") if t > 1 else z

@@ -47,7 +47,7 @@ from .inputs import (
     PERIODIC_LAGS_S,
     PERIODIC_WINDOW_S,
     periodicity,
-    standardised_columns,
+    standardised_input,
 )
 
 __all__ = [
@@ -116,11 +116,7 @@ def general_features(x: np.ndarray, dt: float, window: int | None = None) -> np.
     ndarray, shape (T, GENERAL_CHANNELS), float32
         See the module docstring for the channels, in that order.
     """
-    x = np.asarray(x, dtype=np.float64)
-    if x.ndim != 2 or x.shape[1] < 1:
-        raise ValueError(f"x must have shape (T, D) with D >= 1; got {x.shape}")
-    per_s = 1.0 / dt if window is None else window / 0.5
-    z = standardised_columns(x)
+    z, per_s = standardised_input(x, dt, window)
     t, d = z.shape
     v = np.gradient(z, dt, axis=0) if t > 1 else np.zeros_like(z)
     a = np.gradient(v, dt, axis=0) if t > 1 else np.zeros_like(z)

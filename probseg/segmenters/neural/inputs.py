@@ -42,6 +42,7 @@ __all__ = [
     "periodicity",
     "position_columns_of",
     "standardised_columns",
+    "standardised_input",
 ]
 
 
@@ -118,6 +119,16 @@ def position_columns_of(setting, n_columns: int, space: str = "cartesian") -> in
 #: velocity of noise of deviation ``s`` is about ``0.7 s / dt``, 35 s per second at
 #: 0.02 s: the floor keeps a still, noisy column's below 0.4 spreads per second)
 NOISE_FLOOR = 100.0
+
+
+def standardised_input(x, dt: float, window: int | None = None):
+    """``(z, per_s)``: :func:`standardised_columns` of a checked ``(T, D)`` trajectory
+    and its steps per second (``window`` samples standing for 0.5 s when given)."""
+    x = np.asarray(x, dtype=np.float64)
+    if x.ndim != 2 or x.shape[1] < 1:
+        raise ValueError(f"x must have shape (T, D) with D >= 1; got {x.shape}")
+    per_s = 1.0 / dt if window is None else window / 0.5
+    return standardised_columns(x), per_s
 
 
 def standardised_columns(x: np.ndarray) -> np.ndarray:
