@@ -89,6 +89,7 @@ _REGISTRY: dict[str, str] = {
     "neural_pretrained": "probseg.segmenters.neural.pretrained:ZeroShotSegmenter",
     "neural_calibrated": "probseg.segmenters.neural.pretrained:CalibratedSegmenter",
     "neural_finetuned": "probseg.segmenters.neural.pretrained.finetune:FineTunedSegmenter",
+    "neural_selftrained": "probseg.segmenters.neural.pretrained.finetune:SelfTrainedSegmenter",
     "closed_loop": "probseg.segmenters.closed_loop:ClosedLoopSegmenter",
 }
 

@@ -31,7 +31,7 @@ from ....simreal import AugmentConfig, augment, splice_tasks
 from ..segmenter import NeuralSegmenter
 from . import ZeroShotSegmenter
 
-__all__ = ["FineTunedSegmenter"]
+__all__ = ["FineTunedSegmenter", "SelfTrainedSegmenter"]
 
 
 class FineTunedSegmenter(ZeroShotSegmenter):
@@ -184,4 +184,127 @@ class FineTunedSegmenter(ZeroShotSegmenter):
         if self.n_spliced:
             sx, sb, _ = splice_tasks(recordings, idx, int(self.n_spliced), rng, dt_use)
         self._fine_tune(X, B, dt_use, sx, sb, recordings.space)
+        return self
+
+
+class SelfTrainedSegmenter(FineTunedSegmenter):
+    """A shipped detector fine-tuned on the boundaries of an unsupervised teacher: no label used.
+
+    The closed loop of the activity scale: the ``teacher`` (a registered
+    unsupervised segmenter, ``em_changepoint`` by default: exact EM, no
+    number of states to choose) segments the unlabelled training
+    recordings; its boundaries stand in for labels in the fine-tuning of
+    :class:`FineTunedSegmenter` (spliced segments, augmented copies, the
+    corpus, then the decision chosen on them). ``fit`` ignores any boundaries
+    or labels it is given, and :meth:`fit_recordings` never reads the
+    recordings' labels: the fitted model is the same with ``unlabelled`` true
+    or false.
+
+    Parameters
+    ----------
+    teacher : str
+        Registered segmenter that fits without labels.
+    teacher_params : dict, optional
+        Its settings.
+    name, epochs, n_spliced, n_augmented, n_corpus, lr, margin_s, seed, device, threads
+        As for :class:`FineTunedSegmenter`.
+
+    Attributes
+    ----------
+    pseudo_boundaries_ : int
+        Boundaries the teacher put in the training recordings.
+    """
+
+    supervised = False
+    #: it fits another registered segmenter inside (benchmark sets leave it
+    #: out unless it is named)
+    composite = True
+
+    def __init__(
+        self,
+        name: str = "activity",
+        teacher: str = "em_changepoint",
+        teacher_params: dict | None = None,
+        epochs: int = 10,
+        n_spliced: int = 200,
+        n_augmented: int = 100,
+        n_corpus: int = 100,
+        lr: float = 1e-3,
+        margin_s: float = 0.25,
+        seed: int = 0,
+        device: str = "cpu",
+        threads: int | None = None,
+    ):
+        super().__init__(
+            name=name,
+            epochs=epochs,
+            n_spliced=n_spliced,
+            n_augmented=n_augmented,
+            n_corpus=n_corpus,
+            lr=lr,
+            margin_s=margin_s,
+            seed=seed,
+            device=device,
+            threads=threads,
+        )
+        self.teacher = teacher
+        self.teacher_params = teacher_params
+
+    @classmethod
+    def _get_test_params(cls) -> dict:
+        return FineTunedSegmenter._get_test_params() | {"teacher_params": {"n_iter": 2}}
+
+    @classmethod
+    def _get_recovery_params(cls) -> dict:
+        """The general detector on the registry's easy sample of single movements, and a
+        teacher weight for its nearly independent bins (as the teacher's own tests do)."""
+        return cls._get_test_params() | {
+            "name": "general",
+            "epochs": 2,
+            "teacher_params": {"n_iter": 5, "emission_weight": 0.3},
+        }
+
+    def _teacher(self):
+        from ...base import get_segmenter
+
+        teacher = get_segmenter(self.teacher, **(self.teacher_params or {}))
+        if getattr(teacher, "supervised", False):
+            raise ValueError(f"teacher {self.teacher!r} needs labels; name an unsupervised one")
+        return teacher
+
+    def _fit(self, X, boundaries, labels, dt) -> None:
+        pseudo = self._teacher().fit(X, dt=dt).predict(X, dt=dt)
+        self.pseudo_boundaries_ = int(sum(len(b) for b in pseudo))
+        self._fine_tune(X, pseudo, dt, [], [], "cartesian")
+
+    def fit_recordings(self, recordings, indices=None, dt=None, n_stitched=None, unlabelled=False):
+        """The teacher on the recordings at ``indices`` (no label read), then fine-tuning."""
+        from ....recording_set import Recording, RecordingSet
+
+        idx = list(range(len(recordings))) if indices is None else [int(i) for i in indices]
+        if not idx:
+            raise ValueError("fit_recordings needs at least one training recording")
+        recs = [recordings.recordings[i] for i in idx]
+        dt_use = recordings.dt if recordings.dt is not None else dt
+        X, _, _, dt_use = self._fit_inputs([r.data for r in recs], None, None, dt_use)
+        teacher = self._teacher()
+        teacher.fit_recordings(recordings, idx, dt=dt, unlabelled=True)
+        pseudo = teacher.predict(X, dt=dt_use)
+        self.pseudo_boundaries_ = int(sum(len(b) for b in pseudo))
+        taught = RecordingSet(
+            [
+                Recording.from_boundaries(
+                    r.name, x, b, labels=["segment"] * (len(b) + 1), dt=r.dt, group=r.group
+                )
+                for r, x, b in zip(recs, X, pseudo, strict=True)
+            ],
+            dt=recordings.dt,
+            space=recordings.space,
+            dof_names=recordings.dof_names,
+        )
+        rng = np.random.default_rng(np.random.SeedSequence([int(self.seed), 31]))
+        sx, sb = [], []
+        if self.n_spliced:
+            sx, sb, _ = splice_tasks(taught, range(len(recs)), int(self.n_spliced), rng, dt_use)
+        self._fine_tune(X, pseudo, dt_use, sx, sb, recordings.space)
         return self
