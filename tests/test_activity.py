@@ -240,3 +240,28 @@ def test_fine_tuning_on_a_folder_of_one_recording():
     x = rs.recordings[0].data
     with pytest.raises(ValueError, match="at least"):
         seg.predict([x[:20]], dt=DT)  # under the network's 8 steps at 0.1 s
+
+
+def test_self_training_never_reads_the_labels():
+    from probseg.recording_set import Recording, RecordingSet
+    from probseg.segmenters import get_segmenter
+
+    rs = _recording_set(3, seed=43)
+    # the same recordings with other boundaries and labels
+    other = RecordingSet(
+        [
+            Recording.from_boundaries(r.name, r.data, [r.n_steps // 2], labels=["a", "b"])
+            for r in rs.recordings
+        ],
+        dt=rs.dt,
+        space=rs.space,
+    )
+    kw = {"epochs": 1, "n_spliced": 3, "n_augmented": 2, "n_corpus": 2, "threads": 1}
+    a = get_segmenter("neural_selftrained", **kw).fit_recordings(rs)
+    b = get_segmenter("neural_selftrained", **kw).fit_recordings(other, unlabelled=True)
+    assert a.pseudo_boundaries_ == b.pseudo_boundaries_ > 0
+    x = [r.data for r in rs.recordings]
+    for u, v in zip(a.predict_proba(x, dt=DT), b.predict_proba(x, dt=DT), strict=True):
+        np.testing.assert_array_equal(u, v)
+    with pytest.raises(ValueError, match="needs labels"):
+        get_segmenter("neural_selftrained", teacher="neural_calibrated", **kw).fit_recordings(rs)
