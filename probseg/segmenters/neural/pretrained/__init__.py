@@ -24,6 +24,16 @@ from ..segmenter import NeuralSegmenter
 __all__ = ["ZeroShotSegmenter", "CalibratedSegmenter"]
 
 
+def training_recordings(recordings, indices, dt):
+    """``(indices, recordings, dt)`` of a ``fit_recordings`` call: every one by default,
+    the set's ``dt`` before the one given; at least one recording."""
+    idx = list(range(len(recordings))) if indices is None else [int(i) for i in indices]
+    if not idx:
+        raise ValueError("fit_recordings needs at least one training recording")
+    dt_use = recordings.dt if recordings.dt is not None else dt
+    return idx, [recordings.recordings[i] for i in idx], dt_use
+
+
 @lru_cache(maxsize=4)
 def _shipped_settings(name: str) -> tuple:
     """The settings of the shipped detector ``name`` (read once)."""
@@ -86,11 +96,7 @@ class ZeroShotSegmenter(NeuralSegmenter):
 
         ``unlabelled=True`` leaves their boundaries out of the call too.
         """
-        idx = list(range(len(recordings))) if indices is None else [int(i) for i in indices]
-        if not idx:
-            raise ValueError("fit_recordings needs at least one training recording")
-        recs = [recordings.recordings[i] for i in idx]
-        dt_use = recordings.dt if recordings.dt is not None else dt
+        _, recs, dt_use = training_recordings(recordings, indices, dt)
         bounds = None if unlabelled else [r.boundaries for r in recs]
         return self.fit([r.data for r in recs], bounds, dt=dt_use)
 

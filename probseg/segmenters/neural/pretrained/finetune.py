@@ -29,7 +29,7 @@ import numpy as np
 from ....activity_corpus import ActivityConfig, activity_corpus
 from ....simreal import AugmentConfig, augment, splice_tasks
 from ..segmenter import NeuralSegmenter
-from . import ZeroShotSegmenter
+from . import ZeroShotSegmenter, training_recordings
 
 __all__ = ["FineTunedSegmenter", "SelfTrainedSegmenter"]
 
@@ -171,20 +171,21 @@ class FineTunedSegmenter(ZeroShotSegmenter):
                 f"{type(self).__name__} is trained on labelled boundaries; it cannot be fitted "
                 "with unlabelled=True"
             )
-        idx = list(range(len(recordings))) if indices is None else [int(i) for i in indices]
-        if not idx:
-            raise ValueError("fit_recordings needs at least one training recording")
-        recs = [recordings.recordings[i] for i in idx]
-        dt_use = recordings.dt if recordings.dt is not None else dt
+        idx, recs, dt_use = training_recordings(recordings, indices, dt)
         X, B, _, dt_use = self._fit_inputs(
             [r.data for r in recs], [r.boundaries for r in recs], None, dt_use
         )
-        rng = np.random.default_rng(np.random.SeedSequence([int(self.seed), 31]))
-        sx, sb = [], []
-        if self.n_spliced:
-            sx, sb, _ = splice_tasks(recordings, idx, int(self.n_spliced), rng, dt_use)
+        sx, sb = self._spliced(recordings, idx, dt_use)
         self._fine_tune(X, B, dt_use, sx, sb, recordings.space)
         return self
+
+    def _spliced(self, recordings, idx, dt) -> tuple[list, list]:
+        """``n_spliced`` recordings of the labelled segments of ``recordings`` at ``idx``."""
+        if not self.n_spliced:
+            return [], []
+        rng = np.random.default_rng(np.random.SeedSequence([int(self.seed), 31]))
+        sx, sb, _ = splice_tasks(recordings, idx, int(self.n_spliced), rng, dt)
+        return sx, sb
 
 
 class SelfTrainedSegmenter(FineTunedSegmenter):
@@ -281,11 +282,7 @@ class SelfTrainedSegmenter(FineTunedSegmenter):
         """The teacher on the recordings at ``indices`` (no label read), then fine-tuning."""
         from ....recording_set import Recording, RecordingSet
 
-        idx = list(range(len(recordings))) if indices is None else [int(i) for i in indices]
-        if not idx:
-            raise ValueError("fit_recordings needs at least one training recording")
-        recs = [recordings.recordings[i] for i in idx]
-        dt_use = recordings.dt if recordings.dt is not None else dt
+        idx, recs, dt_use = training_recordings(recordings, indices, dt)
         X, _, _, dt_use = self._fit_inputs([r.data for r in recs], None, None, dt_use)
         teacher = self._teacher()
         teacher.fit_recordings(recordings, idx, dt=dt, unlabelled=True)
@@ -302,9 +299,6 @@ class SelfTrainedSegmenter(FineTunedSegmenter):
             space=recordings.space,
             dof_names=recordings.dof_names,
         )
-        rng = np.random.default_rng(np.random.SeedSequence([int(self.seed), 31]))
-        sx, sb = [], []
-        if self.n_spliced:
-            sx, sb, _ = splice_tasks(taught, range(len(recs)), int(self.n_spliced), rng, dt_use)
+        sx, sb = self._spliced(taught, list(range(len(recs))), dt_use)
         self._fine_tune(X, pseudo, dt_use, sx, sb, recordings.space)
         return self
