@@ -326,6 +326,10 @@ def test_default_segmenters_leave_out_slow_ones(monkeypatch):
     # a composite (it fits others inside) runs when named only
     assert "closed_loop" not in names and "em_hsmm" in names
     assert compare.resolve_segmenters("closed_loop") == ["closed_loop"]
+    # a per-fold training job opts out (in_default_set = False); named, it runs
+    assert "neural_finetuned" not in names and "neural_selftrained" not in names
+    assert {"em_stationary", "em_changepoint", "neural_pretrained"} <= set(names)
+    assert compare.resolve_segmenters("neural_finetuned") == ["neural_finetuned"]
     assert compare.resolve_segmenters("ruptures,zvc") == ["kernelcpd", "pelt", "zvc"]
     assert compare.resolve_segmenters("zvc,zvc") == ["zvc"]
 
