@@ -260,13 +260,7 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
             raise ValueError(f"init must be 'auto', 'labels' or 'none'; got {self.init!r}")
         if self.states not in ("labels", "none"):
             raise ValueError(f"states must be 'labels' or 'none'; got {self.states!r}")
-        w = self.emission_weight
-        if not (w == "auto" or (isinstance(w, int | float) and np.isfinite(w) and w > 0)):
-            raise ValueError(f"emission_weight must be 'auto' or a number > 0; got {w!r}")
-        if int(self.n_iter) < 0:
-            raise ValueError(f"n_iter must be >= 0; got {self.n_iter!r}")
-        if not self.cov_prior_strength > 0:
-            raise ValueError(f"cov_prior_strength must be > 0; got {self.cov_prior_strength!r}")
+        self._check_shared_settings()
 
     # --------------------------------------------------------------- fit
     def _fit(self, X, boundaries, labels, dt) -> None:
@@ -501,17 +495,3 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
 
     def _model(self) -> _Params:
         return _Params(*(getattr(self, f"cp_{name}_") for name in self._STATE))
-
-    def _predict_proba(self, X, dt):
-        params = self._model()
-        out = []
-        for x in X:
-            prob = np.zeros(len(x))
-            z = self._features(x)
-            if z is not None:
-                lat, _, gamma, _, _ = self._posterior(params, z, self.emission_weight_)
-                p = np.bincount(lat.seg_start, weights=gamma.sum(axis=1), minlength=len(z) + 1)
-                edges = np.arange(1, len(z)) * self.bin_samples_
-                prob[edges] = np.clip(p[1 : len(z)], 0.0, 1.0)
-            out.append(prob)
-        return out

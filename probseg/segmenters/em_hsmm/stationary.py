@@ -304,17 +304,21 @@ class StationaryHSMMSegmenter(Segmenter):
     def _check_settings(self) -> None:
         if self.init not in ("auto", "labels", "kmeans"):
             raise ValueError(f"init must be 'auto', 'labels' or 'kmeans'; got {self.init!r}")
-        w = self.emission_weight
-        if not (w == "auto" or (isinstance(w, int | float) and np.isfinite(w) and w > 0)):
-            raise ValueError(f"emission_weight must be 'auto' or a number > 0; got {w!r}")
         if self.n_states is not None and int(self.n_states) < 1:
             raise ValueError(f"n_states must be >= 1 or None; got {self.n_states!r}")
         if int(self.max_states) < 2:
             raise ValueError(f"max_states must be >= 2; got {self.max_states!r}")
-        if int(self.n_iter) < 0:
-            raise ValueError(f"n_iter must be >= 0; got {self.n_iter!r}")
         if self.covariance not in ("full", "diagonal"):
             raise ValueError(f"covariance must be 'full' or 'diagonal'; got {self.covariance!r}")
+        self._check_shared_settings()
+
+    def _check_shared_settings(self) -> None:
+        """The checks of the settings this class shares with its subclasses."""
+        w = self.emission_weight
+        if not (w == "auto" or (isinstance(w, int | float) and np.isfinite(w) and w > 0)):
+            raise ValueError(f"emission_weight must be 'auto' or a number > 0; got {w!r}")
+        if int(self.n_iter) < 0:
+            raise ValueError(f"n_iter must be >= 0; got {self.n_iter!r}")
         if not self.cov_prior_strength > 0:
             raise ValueError(f"cov_prior_strength must be > 0; got {self.cov_prior_strength!r}")
 
