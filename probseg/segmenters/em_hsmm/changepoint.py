@@ -234,6 +234,9 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
         refine: bool = False,
         tol: float = 1e-6,
         cov_prior_strength: float = 5.0,
+        engine: str = "closed_form",
+        duration="lognormal",
+        device: str = "auto",
         seed: int = 0,
     ):
         self.init = init
@@ -249,6 +252,9 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
         self.refine = refine
         self.tol = tol
         self.cov_prior_strength = cov_prior_strength
+        self.engine = engine
+        self.duration = duration
+        self.device = device
         self.seed = seed
 
     @classmethod
@@ -260,6 +266,21 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
             raise ValueError(f"init must be 'auto', 'labels' or 'none'; got {self.init!r}")
         if self.states not in ("labels", "none"):
             raise ValueError(f"states must be 'labels' or 'none'; got {self.states!r}")
+        if self.engine not in ("closed_form", "pyro"):
+            raise ValueError(f"engine must be 'closed_form' or 'pyro'; got {self.engine!r}")
+        if self.engine == "closed_form" and not (
+            isinstance(self.duration, str) and self.duration == "lognormal"
+        ):
+            raise ValueError(
+                f"duration={self.duration!r} needs engine='pyro' (the closed-form EM fits "
+                "the log-normal durations only)"
+            )
+        if self.engine == "pyro":
+            from .pyro_fit import resolve_device
+            from .pyro_model import duration_piece
+
+            resolve_device(self.device)
+            duration_piece(self.duration, _DUR_SIGMA_FLOOR)
         self._check_shared_settings()
 
     # --------------------------------------------------------------- fit
@@ -268,6 +289,12 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
         use_labels = self.init == "labels" or (self.init == "auto" and boundaries is not None)
         if use_labels and boundaries is None:
             raise ValueError("init='labels' needs training boundaries")
+        if use_labels and self.engine == "pyro" and not self.refine:
+            raise ValueError(
+                "engine='pyro' fits the model by MAP over the segmentation: with labelled "
+                "training data set refine=True (or use engine='closed_form', whose "
+                "labelled fit needs no search)"
+            )
         Z, segs = self._training_bins(X, boundaries if use_labels else None, dt, "change-point")
         if use_labels:
             if self.states == "labels" and labels is not None:
@@ -280,13 +307,13 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
             weight = self._choose_weight(X, boundaries, labs, Z, segs, names, dt)
             params = self._from_labels(Z, segs, labs, names)
             self.emission_weight_ = float(weight)
-            params, self.history_ = self._em(params, Z) if self.refine else (params, [])
+            params, self.history_ = self._fit_em(params, Z) if self.refine else (params, [])
         else:
             names = ["segment"]
             self._set_limits(None, Z, dt)
             w = self.emission_weight
             self.emission_weight_ = UNSUPERVISED_WEIGHT if w == "auto" else float(w)
-            params, self.history_ = self._em(self._start(Z), Z)
+            params, self.history_ = self._fit_em(self._start(Z), Z)
         self.state_names_ = names
         self.n_primitives_ = len(names)
         self._store(params)
@@ -397,6 +424,8 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
     # -------------------------------------------------------- inference
     def _scores(self, params: _Params, z: np.ndarray, lat: Lattice, weight: float) -> np.ndarray:
         """Log-score (n_segments, K) of every lattice segment under every state (docstring)."""
+        if not isinstance(params, _Params):  # a fitted Pyro program (engine="pyro")
+            return params.scores(z, lat)
         f = z.shape[1]
         length = lat.seg_length.astype(np.float64)
         out = params.duration(length)
@@ -489,9 +518,30 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
     # --------------------------------------------------------- state I/O
     _STATE = ("mean", "between", "within", "target", "dur_mu", "dur_sigma", "log_pi", "log_a")
 
-    def _store(self, params: _Params) -> None:
+    def _store(self, params) -> None:
+        self.__dict__.pop("_program", None)
+        if isinstance(params, dict):  # engine="pyro": the program's fitted sites
+            from .changepoint_pyro import store_state
+
+            store_state(self, params)
+            return
+        self.cp_engine_ = "closed_form"
         for name in self._STATE:
             setattr(self, f"cp_{name}_", getattr(params, name))
 
-    def _model(self) -> _Params:
+    def _model(self):
+        if getattr(self, "cp_engine_", "closed_form") == "pyro":
+            if "_program" not in self.__dict__:
+                from .changepoint_pyro import fitted_program
+
+                self._program = fitted_program(self)
+            return self._program
         return _Params(*(getattr(self, f"cp_{name}_") for name in self._STATE))
+
+    def _fit_em(self, params: _Params, Z):
+        """EM from ``params``: closed form, or the MAP of the Pyro program (``engine``)."""
+        if self.engine == "closed_form":
+            return self._em(params, Z)
+        from .changepoint_pyro import fit_segmenter
+
+        return fit_segmenter(self, params, Z)

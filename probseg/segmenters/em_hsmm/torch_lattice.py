@@ -119,15 +119,23 @@ class TorchLattice:
             )
         e = self.dense(scores)
         n, m1, s_max, k = e.shape
-        pre = [log_pi.clamp_min(NEG).expand(n, k)]
-        alphas = []
         log_a = log_a.clamp_min(NEG)
+        # window[:, q] = pre[j - 1 - q]: the log-mass entering node j - 1 - q (a rolling
+        # buffer: one concatenation per node instead of stacking s_max tensors)
+        window = torch.cat(
+            [
+                log_pi.clamp_min(NEG).expand(n, 1, k),
+                torch.full((n, s_max - 1, k), NEG, dtype=scores.dtype, device=scores.device),
+            ],
+            dim=1,
+        )
+        alphas = []
         for j in range(1, m1):
             s = min(s_max, j)
-            starts = torch.stack([pre[j - 1 - q] for q in range(s)], dim=1)  # (N, s, K)
-            alpha = torch.logsumexp(starts + e[:, j, :s], dim=1)  # (N, K)
+            alpha = torch.logsumexp(window[:, :s] + e[:, j, :s], dim=1)  # (N, K)
             alphas.append(alpha)
-            pre.append(torch.logsumexp(alpha[:, :, None] + log_a[None], dim=1))
+            pre = torch.logsumexp(alpha[:, :, None] + log_a[None], dim=1)
+            window = torch.cat([pre[:, None], window[:, : s_max - 1]], dim=1)
         alpha = torch.stack(alphas, dim=1)  # (N, M_max, K): nodes 1 .. M_max
         ends = alpha[torch.arange(n, device=alpha.device), self.last - 1]
         return torch.logsumexp(ends, dim=1)
