@@ -206,3 +206,14 @@ def test_engine_errors(tmp_path):
     seg.set_params(duration=lambda k: dist.Poisson(torch.full((k,), 10.0))).fit(X, dt=DT)
     with pytest.raises(ValueError, match="JSON"):
         seg.save(tmp_path / "cp.npz")
+
+
+def test_the_engines_benchmark_runs_at_a_tiny_size(capsys):
+    from benchmarks import changepoint_engines
+
+    assert changepoint_engines.main(["--planted", "2", "--durations", "lognormal"]) == 0
+    rows = [r.split() for r in capsys.readouterr().out.splitlines() if r.startswith("planted")]
+    assert [r[1] for r in rows] == ["closed_form", "pyro"]
+    # the same objective per bin (to the printed digits but the last) and the same boundaries
+    assert float(rows[1][3]) == pytest.approx(float(rows[0][3]), abs=1e-4)
+    assert rows[1][6] == "1.000"

@@ -51,6 +51,10 @@ the means, ``B``, ``W``, the durations and the transitions in closed form
 log-priors never decreases (tested; with several states the duration update
 is damped by a pseudo-segment, as in ``em_stationary``).
 
+``engine="pyro"`` replaces these closed-form steps by the MAP of the same
+model written as a Pyro program (:mod:`.changepoint_pyro`), which also fits
+another duration law (``duration=``) without new inference code.
+
 ``emission_weight="auto"`` chooses ``w`` as in ``em_stationary``: leave one
 training trajectory out (ten contiguous folds beyond ten trajectories), the
 highest summed F at ``margin_s``, ties to the weight nearest
@@ -209,6 +213,23 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
     bin_s, bin_samples, emission_weight, margin_s, margin_samples,
     min_duration_s, max_duration_s, n_iter, refine, tol, cov_prior_strength
         As for :class:`~.stationary.StationaryHSMMSegmenter`.
+    engine : {"closed_form", "pyro"}
+        How EM runs (``init="none"``, or ``refine=True``): the closed-form
+        E- and M-steps here, or the MAP of the same model written as a Pyro
+        program (:mod:`.changepoint_pyro`; L-BFGS, at most ``10 * n_iter``
+        iterations, on ``device``). With one state the two reach the same
+        maximum (tested). With labels, ``engine="pyro"`` needs
+        ``refine=True``.
+    duration : str or callable
+        The duration law of the Pyro program (lengths in bins):
+        ``"lognormal"`` (the closed form's), ``"gamma"``, ``"negbinomial"``,
+        or a callable ``f(K)`` returning a ``torch.distributions`` law with
+        batch shape ``(K,)``, whose ``pyro.param`` and ``pyro.sample``
+        statements are fitted with the rest. Other than ``"lognormal"``
+        needs ``engine="pyro"``; a callable cannot be saved.
+    device : str
+        ``"auto"`` (a GPU where torch sees one), ``"cpu"`` or ``"cuda[:N]"``,
+        for ``engine="pyro"``.
     seed : int
         Unused (the fit has no random step); kept for the common interface.
     """

@@ -529,6 +529,7 @@ def fit_segmenter(seg, params, Z):
     data = [Recording(z, seg._lattice(len(z)), dev) for z in Z]
     fit = fit_map(program, data, program.init_values(params), 10 * int(seg.n_iter), seg.tol)
     seg.converged_ = bool(fit.converged)
+    seg.lbfgs_iterations_ = int(fit.n_iter)
     state = {"samples": fit.samples, "params": fit.user_params, "target": params.target}
     return state, [float(h) for h in fit.history]
 
