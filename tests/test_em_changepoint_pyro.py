@@ -202,6 +202,12 @@ def test_engine_errors(tmp_path):
             ChangepointHSMMSegmenter(init="none", engine="pyro", device="cuda").fit(X, dt=DT)
     with pytest.raises(ValueError, match="torch.distributions.Distribution"):
         ChangepointHSMMSegmenter(init="none", engine="pyro", duration=lambda k: 3.0).fit(X, dt=DT)
+    # a user's law whose parameter leaves its support (no constraint declared)
+    pyro.clear_param_store()
+    with pytest.raises(ValueError, match="duration"):
+        ChangepointHSMMSegmenter(init="none", engine="pyro").set_params(
+            duration=lambda k: dist.Poisson(pyro.param("bad_rate", torch.full((k,), -1.0)))
+        ).fit(X, dt=DT)
     seg = ChangepointHSMMSegmenter(init="none", engine="pyro", n_iter=1)
     seg.set_params(duration=lambda k: dist.Poisson(torch.full((k,), 10.0))).fit(X, dt=DT)
     with pytest.raises(ValueError, match="JSON"):

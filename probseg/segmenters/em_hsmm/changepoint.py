@@ -559,6 +559,24 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
             return self._program
         return _Params(*(getattr(self, f"cp_{name}_") for name in self._STATE))
 
+    def _pyro_program(self, k: int, f: int, target):
+        """The Pyro program of ``k`` states over ``f`` features (``engine="pyro"``)."""
+        from .changepoint_pyro import ChangepointProgram
+        from .pyro_fit import resolve_device
+
+        lam = float(self.cov_prior_strength)
+        return ChangepointProgram(
+            k,
+            f,
+            self.emission_weight_,
+            lam,
+            lam if k == 1 else _BETWEEN_PSEUDO,
+            target,
+            self.duration,
+            _DUR_SIGMA_FLOOR,
+            resolve_device(self.device),
+        )
+
     def _fit_em(self, params: _Params, Z):
         """EM from ``params``: closed form, or the MAP of the Pyro program (``engine``)."""
         if self.engine == "closed_form":

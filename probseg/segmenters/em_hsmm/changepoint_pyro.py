@@ -497,24 +497,6 @@ class FittedProgram:
 
 
 # ------------------------------------------------- the segmenter's route
-def _program_of(seg, k: int, f: int, target) -> ChangepointProgram:
-    from .changepoint import _BETWEEN_PSEUDO, _DUR_SIGMA_FLOOR
-    from .pyro_fit import resolve_device
-
-    lam = float(seg.cov_prior_strength)
-    return ChangepointProgram(
-        k,
-        f,
-        seg.emission_weight_,
-        lam,
-        lam if k == 1 else _BETWEEN_PSEUDO,
-        target,
-        seg.duration,
-        _DUR_SIGMA_FLOOR,
-        resolve_device(seg.device),
-    )
-
-
 def fit_segmenter(seg, params, Z):
     """``engine="pyro"``: the MAP of the program from the closed-form ``params``.
 
@@ -524,7 +506,7 @@ def fit_segmenter(seg, params, Z):
     joint after every round of ``chunk`` L-BFGS iterations (at most
     ``10 * n_iter`` iterations in all).
     """
-    program = _program_of(seg, params.k, params.mean.shape[1], params.target)
+    program = seg._pyro_program(params.k, params.mean.shape[1], params.target)
     dev = program.tt["device"]
     data = [Recording(z, seg._lattice(len(z)), dev) for z in Z]
     fit = fit_map(program, data, program.init_values(params), 10 * int(seg.n_iter), seg.tol)
@@ -551,4 +533,4 @@ def fitted_program(seg) -> FittedProgram:
     samples = {n: getattr(seg, f"cpsite_{n}_") for n in seg.cp_sites_}
     params = {n: getattr(seg, f"cpparam_{n}_") for n in seg.cp_user_params_}
     k, f = samples["mean"].shape
-    return FittedProgram(_program_of(seg, k, f, seg.cp_target_), samples, params)
+    return FittedProgram(seg._pyro_program(k, f, seg.cp_target_), samples, params)
