@@ -258,6 +258,8 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
         engine: str = "closed_form",
         duration="lognormal",
         device: str = "auto",
+        proposal: str | None = None,
+        proposal_weight: float = 1.0,
         seed: int = 0,
     ):
         self.init = init
@@ -276,6 +278,8 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
         self.engine = engine
         self.duration = duration
         self.device = device
+        self.proposal = proposal
+        self.proposal_weight = proposal_weight
         self.seed = seed
 
     @classmethod
@@ -295,6 +299,14 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
             raise ValueError(
                 f"duration={self.duration!r} needs engine='pyro' (the closed-form EM fits "
                 "the log-normal durations only)"
+            )
+        w = self.proposal_weight
+        if not (isinstance(w, int | float) and np.isfinite(w) and w >= 0):
+            raise ValueError(f"proposal_weight must be a number >= 0; got {w!r}")
+        if self.proposal is not None and self.engine == "pyro":
+            raise ValueError(
+                "proposal= works with engine='closed_form' (the Pyro program has no "
+                "boundary evidence)"
             )
         if self.engine == "pyro":
             from .pyro_fit import resolve_device
@@ -317,6 +329,8 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
                 "labelled fit needs no search)"
             )
         Z, segs = self._training_bins(X, boundaries if use_labels else None, dt, "change-point")
+        self._set_proposal(dt)
+        Z = [self._with_evidence(z, x, dt) for z, x in zip(Z, X, strict=True)]
         if use_labels:
             if self.states == "labels" and labels is not None:
                 labs = [list(lab) for lab in labels]
@@ -447,6 +461,14 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
         """Log-score (n_segments, K) of every lattice segment under every state (docstring)."""
         if not isinstance(params, _Params):  # a fitted Pyro program (engine="pyro")
             return params.scores(z, lat)
+        out = self._emission_scores(params, z, lat, weight)
+        edge = getattr(z, "edge", None)  # a detector's boundary evidence (proposal=)
+        if edge is not None:
+            out += edge[lat.seg_start][:, None]
+        return out
+
+    def _emission_scores(self, params: _Params, z, lat: Lattice, weight: float) -> np.ndarray:
+        """The scores of :meth:`_scores` without a detector's evidence."""
         f = z.shape[1]
         length = lat.seg_length.astype(np.float64)
         out = params.duration(length)
@@ -535,6 +557,53 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
                 break
             params = self._m_step(st, params.target, w, st.n_bins)
         return params, history
+
+    # ------------------------------------------- a detector's evidence
+    def _set_proposal(self, dt) -> None:
+        """Load ``proposal``'s detector and keep its file's bytes (``proposal_model_``)."""
+        self.__dict__.pop("_detector", None)
+        if self.proposal is None:
+            self.proposal_model_ = None
+            return
+        if dt is None:
+            raise ValueError("proposal= needs the data's dt (fit(..., dt=...)) for its detector")
+        from .changepoint_proposal import load_detector
+
+        det, blob = load_detector(self.proposal)
+        self._detector = det
+        self.proposal_model_ = np.frombuffer(blob, dtype=np.uint8).copy()
+
+    def _with_evidence(self, z, x, dt):
+        """``z`` with the detector's boundary evidence at its bin edges (or ``z``)."""
+        if getattr(self, "proposal_model_", None) is None or z is None:
+            return z
+        from .changepoint_proposal import detector_from_bytes, edge_evidence, with_edges
+
+        if "_detector" not in self.__dict__:  # a loaded model: its stored detector
+            self._detector = detector_from_bytes(self.proposal_model_.tobytes())
+        if dt is None:
+            raise ValueError("this model reads a detector's evidence: predict(..., dt=...)")
+        prob = self._detector.predict_proba([x], dt=dt)[0]
+        edge = edge_evidence(prob, len(z), self.bin_samples_, float(self.proposal_weight))
+        return with_edges(z, edge)
+
+    def _predict(self, X, dt):
+        self._call_dt = dt
+        return super()._predict(X, dt)
+
+    def _predict_labels(self, X, dt):
+        self._call_dt = dt
+        return super()._predict_labels(X, dt)
+
+    def _predict_proba(self, X, dt):
+        self._call_dt = dt
+        return super()._predict_proba(X, dt)
+
+    def _features(self, x):
+        z = super()._features(x)
+        if getattr(self, "proposal_model_", None) is None or z is None:
+            return z
+        return self._with_evidence(z, x, self.__dict__.get("_call_dt"))
 
     # --------------------------------------------------------- state I/O
     _STATE = ("mean", "between", "within", "target", "dur_mu", "dur_sigma", "log_pi", "log_a")
