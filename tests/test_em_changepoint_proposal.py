@@ -112,3 +112,26 @@ def test_proposal_errors(tmp_path):
     seg = ChangepointHSMMSegmenter(init="none", proposal="activity", n_iter=1).fit(X, dt=DT)
     for a, b in zip(seg.predict(X), seg.predict(X, dt=DT), strict=True):
         np.testing.assert_array_equal(a, b)
+
+
+def test_auto_chooses_the_evidence_with_the_weight_by_inner_cross_validation():
+    X, B, L = planted(3, 6)
+    seg = ChangepointHSMMSegmenter(proposal="activity").fit(X, B, L, dt=DT)
+    assert seg.proposal_weight_ in (0.0, 1.0)
+    assert (seg.proposal_model_ is None) == (seg.proposal_weight_ == 0.0)
+    # the chosen pair has the best summed held-out F of all pairs (ties to no evidence)
+    probe = ChangepointHSMMSegmenter(proposal="activity", proposal_weight=1.0)
+    Z, segs = probe._training_bins(X, B, DT, "change-point")
+    probe._set_proposal(DT)
+    Z = [probe._with_evidence(z, x, DT) for z, x in zip(Z, X, strict=True)]
+    from probseg.segmenters.em_hsmm.stationary import WEIGHT_GRID
+
+    best = {}
+    for gamma in (0.0, 1.0):
+        Zg = [with_edges(np.asarray(z), gamma * z.edge) for z in Z]
+        probe._set_limits([e - s for ss in segs for s, e in ss], Zg, DT)
+        sc = probe._weight_cv_scores(X, B, L, Zg, segs, sorted(set(L[0])), DT, WEIGHT_GRID)
+        best[gamma] = sc.max()
+    chosen = max(best, key=lambda g: (best[g], -g))
+    assert seg.proposal_weight_ == chosen
+    assert max(seg.weight_scores_) == pytest.approx(best[chosen])

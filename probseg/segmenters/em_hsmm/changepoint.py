@@ -68,7 +68,7 @@ from __future__ import annotations
 import numpy as np
 
 from .lattice import Lattice
-from .stationary import UNSUPERVISED_WEIGHT, StationaryHSMMSegmenter
+from .stationary import UNSUPERVISED_WEIGHT, WEIGHT_GRID, StationaryHSMMSegmenter
 
 __all__ = ["ChangepointHSMMSegmenter", "segment_log_marginal"]
 
@@ -84,6 +84,8 @@ _BETWEEN_FLOOR = 0.01
 _BETWEEN_PSEUDO = 1.0
 #: most folds of the weight choice (leave-one-out up to this many training trajectories)
 _MAX_WEIGHT_FOLDS = 10
+#: detector weights tried by ``proposal_weight="auto"`` with labels (no evidence, or its log-odds)
+PROPOSAL_GRID = (0.0, 1.0)
 #: lattice segments scored at once (bounds the memory of the whitened sums)
 _CHUNK = 1 << 17
 
@@ -259,7 +261,7 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
         duration="lognormal",
         device: str = "auto",
         proposal: str | None = None,
-        proposal_weight: float = 1.0,
+        proposal_weight: float | str = "auto",
         seed: int = 0,
     ):
         self.init = init
@@ -301,8 +303,8 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
                 "the log-normal durations only)"
             )
         w = self.proposal_weight
-        if not (isinstance(w, int | float) and np.isfinite(w) and w >= 0):
-            raise ValueError(f"proposal_weight must be a number >= 0; got {w!r}")
+        if not (w == "auto" or (isinstance(w, int | float) and np.isfinite(w) and w >= 0)):
+            raise ValueError(f"proposal_weight must be 'auto' or a number >= 0; got {w!r}")
         if self.proposal is not None and self.engine == "pyro":
             raise ValueError(
                 "proposal= works with engine='closed_form' (the Pyro program has no "
@@ -559,6 +561,36 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
         return params, history
 
     # ------------------------------------------- a detector's evidence
+    def _choose_weight(self, X, boundaries, labels, Z, segs, names, dt) -> float:
+        """The emission weight, and with ``proposal_weight="auto"`` whether the detector's
+        evidence is used (0 or 1), chosen together by the inner leave-one-out."""
+        auto = self.proposal_weight == "auto" and getattr(self, "proposal_model_", None) is not None
+        if not auto or len(X) < 2:
+            return super()._choose_weight(X, boundaries, labels, Z, segs, names, dt)
+        from .changepoint_proposal import with_edges
+
+        grid = WEIGHT_GRID if self.emission_weight == "auto" else (float(self.emission_weight),)
+        best = None
+        for gamma in PROPOSAL_GRID:
+            Zg = [with_edges(np.asarray(z), gamma * z.edge) for z in Z]
+            sc = self._weight_cv_scores(X, boundaries, labels, Zg, segs, names, dt, grid)
+            # ties: the smaller detector weight, then the weight nearest the fixed one
+            near = np.abs(np.log(np.asarray(grid) / UNSUPERVISED_WEIGHT))
+            for g in np.lexsort((near, -sc)):
+                key = (float(sc[g]), -gamma, -float(near[g]))
+                if best is None or key > best[0]:
+                    best = (key, gamma, float(grid[g]), sc)
+                break
+        _, gamma, weight, sc = best
+        self.weight_scores_ = [float(v) for v in sc]
+        self.proposal_weight_ = float(gamma)
+        if gamma == 0.0:  # the detector adds nothing: predict without it
+            self.proposal_model_ = None
+            self.__dict__.pop("_detector", None)
+        for i, z in enumerate(Z):  # the fit from here on sees the chosen evidence
+            Z[i] = with_edges(np.asarray(z), gamma * z.edge) if gamma else np.asarray(z)
+        return weight
+
     def _set_proposal(self, dt) -> None:
         """Load ``proposal``'s detector and keep its file's bytes (``proposal_model_``)."""
         self.__dict__.pop("_detector", None)
@@ -572,6 +604,9 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
         det, blob = load_detector(self.proposal)
         self._detector = det
         self.proposal_model_ = np.frombuffer(blob, dtype=np.uint8).copy()
+        w = self.proposal_weight
+        # "auto": chosen with the emission weight where labels allow (_choose_weight), else 1
+        self.proposal_weight_ = 1.0 if w == "auto" else float(w)
 
     def _with_evidence(self, z, x, dt):
         """``z`` with the detector's boundary evidence at its bin edges (or ``z``)."""
@@ -584,7 +619,7 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
         if dt is None:
             raise ValueError("this model reads a detector's evidence: predict(..., dt=...)")
         prob = self._detector.predict_proba([x], dt=dt)[0]
-        edge = edge_evidence(prob, len(z), self.bin_samples_, float(self.proposal_weight))
+        edge = edge_evidence(prob, len(z), self.bin_samples_, float(self.proposal_weight_))
         return with_edges(z, edge)
 
     def _predict(self, X, dt):

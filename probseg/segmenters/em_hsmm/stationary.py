@@ -566,23 +566,28 @@ class StationaryHSMMSegmenter(Segmenter):
         lens = [(e - s) * self.bin_samples_ for ss in segs for s, e in ss]
         return max(1, int(round(0.02 * np.median(lens))))
 
-    def _choose_weight(self, X, boundaries, labels, Z, segs, names, dt) -> float:
-        if self.emission_weight != "auto":
-            return float(self.emission_weight)
-        if len(X) < 2:
-            return UNSUPERVISED_WEIGHT
+    def _weight_cv_scores(self, X, boundaries, labels, Z, segs, names, dt, grid) -> np.ndarray:
+        """Summed held-out F of every weight of ``grid`` over the folds of :meth:`_weight_folds`."""
         margin = self._margin(segs, dt)
-        scores = np.zeros(len(WEIGHT_GRID))
+        scores = np.zeros(len(grid))
         for held in self._weight_folds(len(X)):
             rest = [j for j in range(len(X)) if j not in held]
             model = self._from_labels(
                 [Z[j] for j in rest], [segs[j] for j in rest], [labels[j] for j in rest], names
             )
             for i in held:
-                for g, w in enumerate(WEIGHT_GRID):
+                for g, w in enumerate(grid):
                     bins, _ = self._viterbi(model, Z[i], w)
                     pred = self._to_samples(bins, len(X[i]))
                     scores[g] += self._f_of(boundaries[i], pred, margin)
+        return scores
+
+    def _choose_weight(self, X, boundaries, labels, Z, segs, names, dt) -> float:
+        if self.emission_weight != "auto":
+            return float(self.emission_weight)
+        if len(X) < 2:
+            return UNSUPERVISED_WEIGHT
+        scores = self._weight_cv_scores(X, boundaries, labels, Z, segs, names, dt, WEIGHT_GRID)
         self.weight_scores_ = [float(s) for s in scores]
         best = np.flatnonzero(scores >= scores.max() - 1e-12)
         # ties go to the weight nearest the fixed one (in log)
