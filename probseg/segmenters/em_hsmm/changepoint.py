@@ -55,6 +55,9 @@ is damped by a pseudo-segment, as in ``em_stationary``).
 model written as a Pyro program (:mod:`.changepoint_pyro`), which also fits
 another duration law (``duration=``) without new inference code.
 
+``proposal=`` adds a boundary detector's evidence at every bin edge (the
+weighted log-odds of its probability; :mod:`.changepoint_proposal`).
+
 ``emission_weight="auto"`` chooses ``w`` as in ``em_stationary``: leave one
 training trajectory out (ten contiguous folds beyond ten trajectories), the
 highest summed F at ``margin_s``, ties to the weight nearest
@@ -232,6 +235,17 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
     device : str
         ``"auto"`` (a GPU where torch sees one), ``"cpu"`` or ``"cuda[:N]"``,
         for ``engine="pyro"``.
+    proposal : str or None
+        A boundary detector whose probabilities enter the model as evidence
+        at every bin edge (:mod:`.changepoint_proposal`): the name of a
+        detector shipped with probseg (``"activity"``, ``"general"``) or the
+        path of a saved segmenter with ``predict_proba``. Needs ``dt``;
+        closed-form engine only. None: no detector.
+    proposal_weight : float or "auto"
+        The weight of the detector's log-odds. ``"auto"``: with labels,
+        0 or 1, chosen with the emission weight by the same inner
+        leave-one-out (ties to 0, the model without the detector); without
+        labels, 1 (the product of experts).
     seed : int
         Unused (the fit has no random step); kept for the common interface.
     """

@@ -14,6 +14,12 @@ product of experts:
 * every segment that starts at edge ``b > 0`` (so every boundary placed
   there) adds ``proposal_weight * log(p_b / (1 - p_b))`` to its score.
 
+``proposal_weight="auto"`` (the default) lets the labels decide: with
+labelled training data the weight is 0 or 1, chosen together with the
+emission weight by the inner leave-one-out of
+:meth:`~.changepoint.ChangepointHSMMSegmenter._choose_weight`; without
+labels it is 1.
+
 The lattice stays the regular grid of bin edges and the inference exact; the
 detector only moves the scores. The model file travels inside the fitted
 segmenter (its bytes, saved without pickle), so a loaded model predicts
