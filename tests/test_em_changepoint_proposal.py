@@ -102,7 +102,7 @@ def test_proposal_errors(tmp_path):
     no_proba = get_segmenter("uniform").fit(X, B, dt=DT)
     path = tmp_path / "uniform.npz"
     no_proba.save(path)
-    with pytest.raises(ValueError, match="no predict_proba"):
+    with pytest.raises(ValueError, match="has no predict_proba"):
         ChangepointHSMMSegmenter(init="none", proposal=str(path)).fit(X, dt=DT)
     foreign = tmp_path / "foreign.npz"
     foreign.write_bytes(b"not a model")

@@ -327,10 +327,10 @@ def parse_sources(spec) -> tuple[list[str], str | None]:
     return names, (models[0] if models else None)
 
 
-def _check_proposal(seg, name: str):
+def _check_proposal(seg, name: str, setting: str = "candidates"):
     if not getattr(seg, "has_proba", False):
         raise ValueError(
-            f"candidates: model file {name} holds a {type(seg).__name__}, which has no "
+            f"{setting}: model file {name} holds a {type(seg).__name__}, which has no "
             "predict_proba; the model source needs a boundary probability"
         )
     return seg
@@ -380,15 +380,21 @@ def _load_pretrained() -> tuple[object, bytes]:
     return _check_proposal(seg, PRETRAINED), blob
 
 
-def proposal_from_bytes(blob: bytes, name: str = "stored proposal model"):
-    """The segmenter of a model file's bytes (kept inside a saved EM model)."""
+def proposal_from_bytes(blob: bytes, name: str = "stored proposal model", setting="candidates"):
+    """The segmenter of a model file's bytes (kept inside a saved EM model).
+
+    ``setting`` names the setting the file came from in the errors.
+    """
     from probseg.segmenters.base import Segmenter
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "proposal.npz"
         path.write_bytes(bytes(blob))
-        seg = Segmenter.load(path)
-    return _check_proposal(seg, name)
+        try:
+            seg = Segmenter.load(path)
+        except ValueError as exc:
+            raise ValueError(f"{setting}: model file {name} cannot be used: {exc}") from None
+    return _check_proposal(seg, name, setting)
 
 
 def digest(blob: bytes) -> str:

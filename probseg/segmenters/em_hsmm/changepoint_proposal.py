@@ -28,7 +28,6 @@ with the detector it was fitted with.
 
 from __future__ import annotations
 
-import tempfile
 from importlib import resources
 from pathlib import Path
 
@@ -59,15 +58,6 @@ def _shipped_names() -> list[str]:
     return sorted(p.name[:-4] for p in root.iterdir() if p.name.endswith(".npz"))
 
 
-def _check(seg, name: str):
-    if not getattr(seg, "has_proba", False):
-        raise ValueError(
-            f"proposal={name!r}: {type(seg).__name__} has no predict_proba (a boundary "
-            "detector with boundary probabilities is needed)"
-        )
-    return seg
-
-
 def load_detector(proposal) -> tuple[object, bytes]:
     """The detector of ``proposal`` (a shipped name or a saved segmenter's path) and its bytes.
 
@@ -93,17 +83,10 @@ def load_detector(proposal) -> tuple[object, bytes]:
 
 
 def detector_from_bytes(blob: bytes, name: str = "stored detector"):
-    """The segmenter saved in ``blob`` (a model file's bytes)."""
-    from probseg.segmenters.base import Segmenter
+    """The segmenter saved in ``blob`` (a model file's bytes), with ``predict_proba``."""
+    from .candidates import proposal_from_bytes
 
-    with tempfile.TemporaryDirectory() as tmp:
-        path = Path(tmp) / "detector.npz"
-        path.write_bytes(bytes(blob))
-        try:
-            seg = Segmenter.load(path)
-        except ValueError as exc:
-            raise ValueError(f"proposal={name!r} cannot be used: {exc}") from None
-    return _check(seg, name)
+    return proposal_from_bytes(blob, name, setting="proposal")
 
 
 def edge_evidence(prob: np.ndarray, n_bins: int, step: int, weight: float) -> np.ndarray:

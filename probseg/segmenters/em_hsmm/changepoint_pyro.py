@@ -55,6 +55,7 @@ from pyro.infer.autoguide.initialization import InitMessenger, init_to_median, i
 from torch.distributions import transform_to
 
 from .lattice import Lattice
+from .pyro_fit import lbfgs_round
 from .pyro_model import LDLTransform, covariance_ldl, duration_log_prob, duration_piece
 from .torch_lattice import LOG_2PI, ModelDomainError
 
@@ -422,42 +423,17 @@ def fit_map(
             marg = _marginals(program, data, cur, params)
             coords = _Coordinates(program, cur, supports, marg, n_obs)
             leaves = coords.leaves + list(user.values())
-            best = [-history[-1] * scale, [p.detach().clone() for p in leaves], cur]
             steps = min(int(chunk), int(n_iter) - done)
-            opt = torch.optim.LBFGS(
-                leaves,
-                lr=1.0,
-                max_iter=steps,
-                max_eval=4 * steps,
-                tolerance_grad=1e-12,
-                tolerance_change=0.0,
-                history_size=50,
-                line_search_fn="strong_wolfe",
+
+            def loss_of(values):
+                return -log_joint(program, data, values) * scale
+
+            loss, found, n = lbfgs_round(
+                leaves, coords.values, loss_of, -history[-1] * scale, steps
             )
-
-            def closure(opt=opt, coords=coords, leaves=leaves, best=best):
-                opt.zero_grad()
-                try:
-                    values = coords.values()
-                    loss = -log_joint(program, data, values) * scale
-                except ModelDomainError:  # a line-search trial outside the model's domain
-                    for p in leaves:
-                        p.grad = torch.zeros_like(p)
-                    return torch.tensor(abs(best[0]) * 10.0 + 1e6, **tt)
-                loss.backward()
-                if float(loss.detach()) < best[0]:
-                    best[0] = float(loss.detach())
-                    best[1] = [p.detach().clone() for p in leaves]
-                    best[2] = {k: v.detach() for k, v in values.items()}
-                return loss
-
-            opt.step(closure)
-            done += max(int(opt.state[leaves[0]].get("n_iter", 0)), 1)
-            with torch.no_grad():  # the best point seen (a line search may end elsewhere)
-                for p, v in zip(leaves, best[1], strict=True):
-                    p.copy_(v)
-            cur = best[2]
-            history.append(-best[0] / scale)
+            done += n
+            cur = found if found is not None else cur
+            history.append(-loss / scale)
             if history[-1] - history[-2] < float(tol) * n_obs:
                 converged = True
                 break

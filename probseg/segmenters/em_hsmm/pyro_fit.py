@@ -229,6 +229,52 @@ def _marginals(model, segments, lattice, values, params):
     return log_z, gamma, first, xi, gamma.sum(dim=0), log_pi, log_a
 
 
+def lbfgs_round(leaves, values_of, loss_of, start_loss: float, steps: int):
+    """One round of at most ``steps`` L-BFGS iterations (strong Wolfe) over ``leaves``.
+
+    ``values_of()`` maps the leaves to the model's values, ``loss_of(values)``
+    to the loss (a tensor); a trial where either raises
+    :class:`~.torch_lattice.ModelDomainError` (outside the model's domain) is
+    rejected. The leaves end at the best point seen (a line search may end
+    elsewhere). Returns ``(best loss, the values there or None when no
+    trial beat start_loss, iterations run)``.
+    """
+    best = [float(start_loss), [p.detach().clone() for p in leaves], None]
+    opt = torch.optim.LBFGS(
+        leaves,
+        lr=1.0,
+        max_iter=steps,
+        max_eval=4 * steps,
+        tolerance_grad=1e-12,
+        tolerance_change=0.0,  # a round runs to its end: the rounds test convergence
+        history_size=50,
+        line_search_fn="strong_wolfe",
+    )
+    ref = leaves[0]
+
+    def closure():
+        opt.zero_grad()
+        try:
+            values = values_of()
+            loss = loss_of(values)
+        except ModelDomainError:  # a line-search trial outside the model's domain
+            for p in leaves:
+                p.grad = torch.zeros_like(p)
+            return torch.tensor(abs(best[0]) * 10.0 + 1e6, dtype=ref.dtype, device=ref.device)
+        loss.backward()
+        if float(loss.detach()) < best[0]:
+            best[0] = float(loss.detach())
+            best[1] = [p.detach().clone() for p in leaves]
+            best[2] = {k: v.detach() for k, v in values.items()}
+        return loss
+
+    opt.step(closure)
+    with torch.no_grad():
+        for p, v in zip(leaves, best[1], strict=True):
+            p.copy_(v)
+    return best[0], best[2], max(int(opt.state[ref].get("n_iter", 0)), 1)
+
+
 def fit_map(
     model: HSMMModel,
     segments: TorchSegments,
@@ -281,45 +327,18 @@ def fit_map(
             marg = _marginals(model, segments, lattice, cur, params)[1:5]
             coords = _Coordinates(model, cur, supports, marg, n_obs)
             leaves = coords.leaves + list(user.values())
-            # the best point seen: loss per sample, the leaves, the values evaluated there
-            best = [-history[-1] * scale, [p.detach().clone() for p in leaves], cur]
-
             steps = min(int(chunk), int(n_iter) - done)
-            opt = torch.optim.LBFGS(
-                leaves,
-                lr=1.0,
-                max_iter=steps,
-                max_eval=4 * steps,
-                tolerance_grad=1e-12,
-                tolerance_change=0.0,  # a round runs to its end: the rounds test convergence
-                history_size=50,
-                line_search_fn="strong_wolfe",
+
+            def loss_of(values):
+                _check_conditioning(values["sigma"])
+                return -log_joint(model, segments, lattice, values) * scale
+
+            loss, found, n = lbfgs_round(
+                leaves, coords.values, loss_of, -history[-1] * scale, steps
             )
-
-            def closure(opt=opt, coords=coords, leaves=leaves, best=best):
-                opt.zero_grad()
-                try:
-                    values = coords.values()
-                    _check_conditioning(values["sigma"])
-                    loss = -log_joint(model, segments, lattice, values) * scale
-                except ModelDomainError:  # a line-search trial outside the model's domain
-                    for p in leaves:
-                        p.grad = torch.zeros_like(p)
-                    return torch.tensor(abs(best[0]) * 10.0 + 1e6, **tt)
-                loss.backward()
-                if float(loss.detach()) < best[0]:
-                    best[0] = float(loss.detach())
-                    best[1] = [p.detach().clone() for p in leaves]
-                    best[2] = {k: v.detach() for k, v in values.items()}
-                return loss
-
-            opt.step(closure)
-            done += max(int(opt.state[leaves[0]].get("n_iter", 0)), 1)
-            with torch.no_grad():  # the best point seen (a line search may end elsewhere)
-                for p, v in zip(leaves, best[1], strict=True):
-                    p.copy_(v)
-            cur = best[2]
-            history.append(-best[0] / scale)
+            done += n
+            cur = found if found is not None else cur
+            history.append(-loss / scale)
             if history[-1] - history[-2] < float(tol) * n_obs:
                 converged = True
                 break
