@@ -51,11 +51,10 @@ import pyro.distributions as dist
 import torch
 from pyro import poutine
 from pyro.distributions import constraints
-from pyro.infer.autoguide.initialization import InitMessenger, init_to_median, init_to_value
 from torch.distributions import transform_to
 
 from .lattice import Lattice
-from .pyro_fit import lbfgs_round
+from .pyro_fit import map_rounds
 from .pyro_model import LDLTransform, covariance_ldl, duration_log_prob, duration_piece
 from .torch_lattice import LOG_2PI, ModelDomainError
 
@@ -409,36 +408,18 @@ def fit_map(
     n_obs = sum(r.n for r in data)
     scale = 1.0 / float(n_obs)
     init_t = {k: torch.as_tensor(np.asarray(v), **tt) for k, v in init.items()}
-    with pyro.get_param_store().scope():
-        seeded = InitMessenger(init_to_value(values=init_t, fallback=init_to_median))(program.model)
-        tr = poutine.trace(seeded).get_trace(data)
-        latent = [n for n, s in tr.nodes.items() if s["type"] == "sample" and not s["is_observed"]]
-        supports = {n: tr.nodes[n]["fn"].support for n in latent}
-        cur = {n: tr.nodes[n]["value"].detach() for n in latent}
-        user = {n: s["value"].unconstrained() for n, s in tr.nodes.items() if s["type"] == "param"}
-        history = [float(tr.log_prob_sum().detach())]
-        done, converged = 0, False
-        while done < int(n_iter):
-            params = {n: pyro.param(n).detach() for n in user}
-            marg = _marginals(program, data, cur, params)
-            coords = _Coordinates(program, cur, supports, marg, n_obs)
-            leaves = coords.leaves + list(user.values())
-            steps = min(int(chunk), int(n_iter) - done)
 
-            def loss_of(values):
-                return -log_joint(program, data, values) * scale
-
-            loss, found, n = lbfgs_round(
-                leaves, coords.values, loss_of, -history[-1] * scale, steps
-            )
-            done += n
-            cur = found if found is not None else cur
-            history.append(-loss / scale)
-            if history[-1] - history[-2] < float(tol) * n_obs:
-                converged = True
-                break
-        params = {n: pyro.param(n).detach() for n in user}
+    def make_coords(cur, supports, params):
         marg = _marginals(program, data, cur, params)
+        return _Coordinates(program, cur, supports, marg, n_obs)
+
+    def loss_of(values):
+        return -log_joint(program, data, values) * scale
+
+    cur, params, history, converged, done = map_rounds(
+        program.model, (data,), init_t, n_iter, tol, n_obs, chunk, make_coords, loss_of
+    )
+    marg = _marginals(program, data, cur, params)
     return SimpleNamespace(
         samples={k: v.cpu().numpy() for k, v in cur.items()},
         user_params={k: v.cpu().numpy() for k, v in params.items()},

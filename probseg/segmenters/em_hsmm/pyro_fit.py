@@ -275,6 +275,48 @@ def lbfgs_round(leaves, values_of, loss_of, start_loss: float, steps: int):
     return best[0], best[2], max(int(opt.state[ref].get("n_iter", 0)), 1)
 
 
+def map_rounds(program, args, init_t, n_iter, tol, n_obs, chunk, make_coords, loss_of):
+    """Rounds of :func:`lbfgs_round` on the MAP of a Pyro ``program(*args)``.
+
+    The program is traced once with ``init_t`` (constrained values of its
+    sample sites; the others start at their prior's median) inside its own
+    parameter store. Before each round of at most ``chunk`` iterations,
+    ``make_coords(current values, supports, current params)`` gives the
+    optimiser's coordinates (``leaves`` and ``values()``); the model's
+    ``pyro.param`` sites are optimised beside them. ``loss_of(values)`` is the
+    loss per sample. Converged when a round raised the log joint by less than
+    ``tol`` per sample; at most ``n_iter`` iterations. Returns ``(values,
+    params, history, converged, iterations)``; ``history`` holds the log joint
+    at the start and after each round.
+    """
+    scale = 1.0 / float(n_obs)
+    with pyro.get_param_store().scope():
+        seeded = InitMessenger(init_to_value(values=init_t, fallback=init_to_median))(program)
+        tr = poutine.trace(seeded).get_trace(*args)
+        latent = [n for n, s in tr.nodes.items() if s["type"] == "sample" and not s["is_observed"]]
+        supports = {n: tr.nodes[n]["fn"].support for n in latent}
+        cur = {n: tr.nodes[n]["value"].detach() for n in latent}
+        user = {n: s["value"].unconstrained() for n, s in tr.nodes.items() if s["type"] == "param"}
+        history = [float(tr.log_prob_sum().detach())]
+        done, converged = 0, False
+        while done < int(n_iter):
+            params = {n: pyro.param(n).detach() for n in user}
+            coords = make_coords(cur, supports, params)
+            leaves = coords.leaves + list(user.values())
+            steps = min(int(chunk), int(n_iter) - done)
+            loss, found, n = lbfgs_round(
+                leaves, coords.values, loss_of, -history[-1] * scale, steps
+            )
+            done += n
+            cur = found if found is not None else cur
+            history.append(-loss / scale)
+            if history[-1] - history[-2] < float(tol) * n_obs:
+                converged = True
+                break
+        params = {n: pyro.param(n).detach() for n in user}
+    return cur, params, history, converged, done
+
+
 def fit_map(
     model: HSMMModel,
     segments: TorchSegments,
@@ -313,36 +355,18 @@ def fit_map(
     tt = {"dtype": segments.dtype, "device": segments.device}
     init_t = {k: torch.as_tensor(np.asarray(v), **tt) for k, v in init.items()}
     scale = 1.0 / float(n_obs)
-    with pyro.get_param_store().scope():
-        seeded = InitMessenger(init_to_value(values=init_t, fallback=init_to_median))(model.model)
-        tr = poutine.trace(seeded).get_trace(segments, lattice)
-        latent = [n for n, s in tr.nodes.items() if s["type"] == "sample" and not s["is_observed"]]
-        supports = {n: tr.nodes[n]["fn"].support for n in latent}
-        cur = {n: tr.nodes[n]["value"].detach() for n in latent}
-        user = {n: s["value"].unconstrained() for n, s in tr.nodes.items() if s["type"] == "param"}
-        history = [float(tr.log_prob_sum().detach())]
-        done, converged = 0, False
-        while done < int(n_iter):
-            params = {n: pyro.param(n).detach() for n in user}
-            marg = _marginals(model, segments, lattice, cur, params)[1:5]
-            coords = _Coordinates(model, cur, supports, marg, n_obs)
-            leaves = coords.leaves + list(user.values())
-            steps = min(int(chunk), int(n_iter) - done)
 
-            def loss_of(values):
-                _check_conditioning(values["sigma"])
-                return -log_joint(model, segments, lattice, values) * scale
+    def make_coords(cur, supports, params):
+        marg = _marginals(model, segments, lattice, cur, params)[1:5]
+        return _Coordinates(model, cur, supports, marg, n_obs)
 
-            loss, found, n = lbfgs_round(
-                leaves, coords.values, loss_of, -history[-1] * scale, steps
-            )
-            done += n
-            cur = found if found is not None else cur
-            history.append(-loss / scale)
-            if history[-1] - history[-2] < float(tol) * n_obs:
-                converged = True
-                break
-        params = {n: pyro.param(n).detach() for n in user}
+    def loss_of(values):
+        _check_conditioning(values["sigma"])
+        return -log_joint(model, segments, lattice, values) * scale
+
+    cur, params, history, converged, done = map_rounds(
+        model.model, (segments, lattice), init_t, n_iter, tol, n_obs, chunk, make_coords, loss_of
+    )
     log_z, gamma, first, xi, _, log_pi, log_a = _marginals(model, segments, lattice, cur, params)
     out = MAPFit(
         samples={k: v.cpu().numpy() for k, v in cur.items()},
