@@ -70,6 +70,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import changepoint_trend as trend
 from .lattice import Lattice
 from .stationary import UNSUPERVISED_WEIGHT, WEIGHT_GRID, StationaryHSMMSegmenter
 
@@ -107,7 +108,7 @@ class _Params:
     ``log_pi`` (K,), ``log_a`` (K, K): first state and transitions.
     """
 
-    def __init__(self, mean, between, within, target, dur_mu, dur_sigma, log_pi, log_a):
+    def __init__(self, mean, between, within, target, dur_mu, dur_sigma, log_pi, log_a, slope=None):
         self.mean = np.asarray(mean, dtype=np.float64)
         self.between = _sym(np.asarray(between, dtype=np.float64))
         self.within = _sym(np.asarray(within, dtype=np.float64))
@@ -116,10 +117,16 @@ class _Params:
         self.dur_sigma = np.asarray(dur_sigma, dtype=np.float64)
         self.log_pi = np.asarray(log_pi, dtype=np.float64)
         self.log_a = np.asarray(log_a, dtype=np.float64)
+        # the drift covariance of trend=True (module changepoint_trend); 0: no drift
+        self.slope = np.zeros_like(self.within) if slope is None else _sym(np.asarray(slope))
 
     @property
     def k(self) -> int:
         return len(self.mean)
+
+    @property
+    def has_trend(self) -> bool:
+        return bool(np.any(self.slope))
 
     def rotation(self, k: int, weight: float):
         """``(T, lam, logdet W)`` of state ``k``: ``u = T (y - m)``, unit within-noise."""
@@ -160,6 +167,7 @@ class _Stats:
         self.s_ll2 = np.zeros(k)
         self.first = np.zeros(k)
         self.trans = np.zeros((k, k))
+        self.s_bb = np.zeros((k, f, f))  # sum of E[beta beta^T] (trend=True)
 
     def add(self, k, g, z_c, start, end, nu_mu, v_sum=None) -> None:
         """Segments ``[start, end)`` of state ``k`` with weights ``g`` (m,).
@@ -274,6 +282,7 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
         engine: str = "closed_form",
         duration="lognormal",
         device: str = "auto",
+        trend: bool = False,
         proposal: str | None = None,
         proposal_weight: float | str = "auto",
         seed: int = 0,
@@ -294,6 +303,7 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
         self.engine = engine
         self.duration = duration
         self.device = device
+        self.trend = trend
         self.proposal = proposal
         self.proposal_weight = proposal_weight
         self.seed = seed
@@ -319,6 +329,12 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
         w = self.proposal_weight
         if not (w == "auto" or (isinstance(w, int | float) and np.isfinite(w) and w >= 0)):
             raise ValueError(f"proposal_weight must be 'auto' or a number >= 0; got {w!r}")
+        if not isinstance(self.trend, bool | np.bool_):
+            raise ValueError(f"trend must be True or False; got {self.trend!r}")
+        if self.trend and self.engine == "pyro":
+            raise ValueError(
+                "trend=True works with engine='closed_form' (the Pyro program has no drift)"
+            )
         if self.proposal is not None and self.engine == "pyro":
             raise ValueError(
                 "proposal= works with engine='closed_form' (the Pyro program has no "
@@ -400,9 +416,14 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
             c = _cumulative(z)
             s_a, e_a, j_a = se[keep, 0], se[keep, 1], sts[keep]
             ybar = (c[0][e_a] - c[0][s_a]) / (e_a - s_a)[:, None]
+            sums = trend.index_sums(z) if self.trend else None
             for j in np.unique(j_a):
                 m = j_a == j
                 st.add(int(j), np.ones(int(m.sum())), c, s_a[m], e_a[m], ybar[m])
+                if self.trend:  # least-squares drifts, and their share of the scatter
+                    beta, q = trend.hard_slopes(sums, s_a[m], e_a[m])
+                    st.s_bb[j] += beta.T @ beta
+                    st.s_within[j] -= (beta * q[:, None]).T @ beta
         lam = float(self.cov_prior_strength)
         if k == 1:
             target = np.eye(f)[None]
@@ -413,8 +434,9 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
                 max(st.n_seg.sum() - used, 0.0) + lam
             )
             target = np.repeat(pooled[None], k, axis=0)
-        # the bins' scatter about their own segment's mean has L - 1 degrees of freedom
-        return self._m_step(st, target, 1.0, st.n_bins - st.n_seg)
+        # the bins' scatter about their own segment's mean (line) has L - 1 (L - 2) dof
+        dof = st.n_bins - (2.0 if self.trend else 1.0) * st.n_seg
+        return self._m_step(st, target, 1.0, np.maximum(dof, 0.0))
 
     @staticmethod
     def _between_scatter(st: _Stats, j: int) -> np.ndarray:
@@ -456,7 +478,12 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
             np.fill_diagonal(log_a, -np.inf)
         else:
             log_a = np.zeros((1, 1))
-        return _Params(mean, between, within, target, mu, sigma, np.log(pi), log_a)
+        slope = np.zeros((k, f, f))
+        if self.trend:
+            for j in range(k):
+                tgt = trend.SLOPE_FLOOR * eye
+                slope[j] = (st.s_bb[j] + lam_b * tgt) / (st.n_seg[j] + lam_b)
+        return _Params(mean, between, within, target, mu, sigma, np.log(pi), log_a, slope)
 
     def _start(self, Z) -> _Params:
         """The unsupervised start: windows of ``_START_BINS`` bins as segments of one state."""
@@ -501,6 +528,14 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
                 out[a : a + _CHUNK, k] += segment_log_marginal(
                     cu[e] - cu[st], length[a : a + _CHUNK], lam
                 )
+            if params.has_trend:  # the drift, summed out in its own coordinates
+                rot2, lam2 = trend.slope_rotation(params.within[k], params.slope[k], weight)
+                sums = trend.index_sums((z - params.mean[k]) @ rot2.T)
+                for a in range(0, len(length), _CHUNK):
+                    e, st = lat.seg_end[a : a + _CHUNK], lat.seg_start[a : a + _CHUNK]
+                    out[a : a + _CHUNK, k] += trend.trend_marginal(
+                        trend.centred_sums(sums, st, e), trend.quad_length(e - st), lam2
+                    )
         return out
 
     def _posterior(self, params: _Params, z: np.ndarray, weight: float):
@@ -530,6 +565,11 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
             ):
                 _, logdet = np.linalg.slogdet(cov)
                 out += -0.5 * strength * (logdet + np.trace(np.linalg.solve(cov, tgt)))
+            if self.trend:
+                strength = lam if params.k == 1 else _BETWEEN_PSEUDO
+                _, logdet = np.linalg.slogdet(params.slope[j])
+                tr = trend.SLOPE_FLOOR * np.trace(np.linalg.inv(params.slope[j]))
+                out += -0.5 * strength * (logdet + tr)
         return out
 
     def _em(self, params: _Params, Z, weight: float | None = None):
@@ -543,12 +583,17 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
             total = self._log_prior(params)
             rots = [params.rotation(k, w) for k in range(params.k)]
             backs = [np.linalg.inv(rot) for rot, _, _ in rots]
+            rots2 = [
+                trend.slope_rotation(params.within[k], params.slope[k], w) if self.trend else None
+                for k in range(params.k)
+            ]
             for z in Z:
                 lat, lz, gamma, first, xi = self._posterior(params, z, w)
                 total += lz
                 st.first += first
                 st.trans += xi
                 c = _cumulative(z)
+                sums = trend.index_sums(z) if self.trend else None
                 for k, (rot, lam_d, _) in enumerate(rots):
                     keep = gamma[:, k] > 1e-10
                     g = gamma[keep, k]
@@ -564,6 +609,10 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
                     v_g = back @ ((g @ var)[:, None] * back.T)
                     v_gl = back @ (((g * length) @ var)[:, None] * back.T)
                     st.add(k, g, c, s, e, mu, (v_g, v_gl))
+                    if self.trend:  # the drift's moments and its share of the scatter
+                        s_bb, corr = trend.trend_moments(sums, s, e, g, *rots2[k])
+                        st.s_bb[k] += s_bb
+                        st.s_within[k] += corr
             if not np.isfinite(total):
                 raise ValueError("the change-point HSMM reached a non-finite likelihood")
             history.append(total)
@@ -655,7 +704,17 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
         return self._with_evidence(z, x, self.__dict__.get("_call_dt"))
 
     # --------------------------------------------------------- state I/O
-    _STATE = ("mean", "between", "within", "target", "dur_mu", "dur_sigma", "log_pi", "log_a")
+    _STATE = (
+        "mean",
+        "between",
+        "within",
+        "target",
+        "dur_mu",
+        "dur_sigma",
+        "log_pi",
+        "log_a",
+        "slope",
+    )
 
     def _store(self, params) -> None:
         self.__dict__.pop("_program", None)
@@ -675,7 +734,8 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
 
                 self._program = fitted_program(self)
             return self._program
-        return _Params(*(getattr(self, f"cp_{name}_") for name in self._STATE))
+        # a model saved before trend= existed has no drift covariance
+        return _Params(*(getattr(self, f"cp_{name}_", None) for name in self._STATE))
 
     def _pyro_program(self, k: int, f: int, target):
         """The Pyro program of ``k`` states over ``f`` features (``engine="pyro"``)."""
