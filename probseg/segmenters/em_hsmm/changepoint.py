@@ -55,8 +55,10 @@ is damped by a pseudo-segment, as in ``em_stationary``).
 model written as a Pyro program (:mod:`.changepoint_pyro`), which also fits
 another duration law (``duration=``) without new inference code.
 
-``proposal=`` adds a boundary detector's evidence at every bin edge (the
-weighted log-odds of its probability; :mod:`.changepoint_proposal`).
+``trend=True`` gives every segment a drift as well as a mean
+(:mod:`.changepoint_trend`). ``proposal=`` adds a boundary detector's
+evidence at every bin edge (the weighted log-odds of its probability;
+:mod:`.changepoint_proposal`).
 
 ``emission_weight="auto"`` chooses ``w`` as in ``em_stationary``: leave one
 training trajectory out (ten contiguous folds beyond ten trajectories), the
@@ -243,6 +245,10 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
     device : str
         ``"auto"`` (a GPU where torch sees one), ``"cpu"`` or ``"cuda[:N]"``,
         for ``engine="pyro"``.
+    trend : bool
+        Every segment also draws a drift ``beta ~ N(0, C_k)`` per bin, summed
+        out in closed form (:mod:`.changepoint_trend`): a slow reach is one
+        segment instead of a staircase. Closed-form engine only.
     proposal : str or None
         A boundary detector whose probabilities enter the model as evidence
         at every bin edge (:mod:`.changepoint_proposal`): the name of a
