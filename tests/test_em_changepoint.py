@@ -69,11 +69,15 @@ def _stacked_log_marginal(y: np.ndarray, params: _Params, k: int, weight: float)
     """log of the integral of prod_b N(y_b | mu, W)^w N(mu | m, B) over mu, by scipy (state k).
 
     ``N(y | mu, W)^w = N(y | mu, W / w) c`` with ``log c`` below; the stacked
-    bins are then Gaussian with covariance ``I (x) W / w + J (x) B``.
+    bins are then Gaussian with covariance ``I (x) W / w + J (x) B``, plus
+    ``tau tau^T (x) C`` with a drift (``tau``: the centred bin index).
     """
     n, f = y.shape
     within, between = params.within[k], params.between[k]
     cov = np.kron(np.eye(n), within / weight) + np.kron(np.ones((n, n)), between)
+    # a drift per segment (trend=True): beta ~ N(0, C) times the centred bin index
+    tau = np.arange(n) - (n - 1) / 2.0
+    cov = cov + np.kron(np.outer(tau, tau), params.slope[k])
     mean = np.tile(params.mean[k], n)
     _, logdet_w = np.linalg.slogdet(within)
     log_c = -0.5 * weight * (f * np.log(2 * np.pi) + logdet_w) + 0.5 * (
@@ -106,12 +110,14 @@ def _compositions(rest: int, lo: int, hi: int):
             yield [d, *tail]
 
 
+@pytest.mark.parametrize("trend", [False, True])
 @pytest.mark.parametrize("states", ["none", "labels"])
-def test_boundary_posterior_equals_brute_force(states):
+def test_boundary_posterior_equals_brute_force(states, trend):
     X, B, _ = planted(3, seed=1)
     L = [["a", "b"] * 2 + ["a"] for _ in X]  # two alternating states
-    seg = ChangepointHSMMSegmenter(states=states, emission_weight=0.5, bin_samples=40)
+    seg = ChangepointHSMMSegmenter(states=states, emission_weight=0.5, bin_samples=40, trend=trend)
     seg.fit(X, B, L, dt=DT)
+    assert seg._model().has_trend == trend
     params = seg._model()
     assert params.k == (1 if states == "none" else 2)
     seg.min_bins_, seg.max_bins_ = 1, 4

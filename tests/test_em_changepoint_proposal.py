@@ -121,6 +121,7 @@ def test_auto_chooses_the_evidence_with_the_weight_by_inner_cross_validation():
     assert (seg.proposal_model_ is None) == (seg.proposal_weight_ == 0.0)
     # the chosen pair has the best summed held-out F of all pairs (ties to no evidence)
     probe = ChangepointHSMMSegmenter(proposal="activity", proposal_weight=1.0)
+    probe.trend_ = seg.trend_  # the same model as the fit's (a drift with labels)
     Z, segs = probe._training_bins(X, B, DT, "change-point")
     probe._set_proposal(DT)
     Z = [probe._with_evidence(z, x, DT) for z, x in zip(Z, X, strict=True)]

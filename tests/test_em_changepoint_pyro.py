@@ -90,7 +90,8 @@ def _closed_form_objective(seg, params, Z) -> float:
 def test_log_joint_is_the_closed_form_objective_up_to_a_constant(labels):
     X, B, L = planted(2, 3)
     if labels:
-        seg = ChangepointHSMMSegmenter(emission_weight=0.3).fit(X, B, L, dt=DT)
+        # the program has no drift: the labelled model without it
+        seg = ChangepointHSMMSegmenter(emission_weight=0.3, trend=False).fit(X, B, L, dt=DT)
     else:
         seg = ChangepointHSMMSegmenter(init="none", emission_weight=0.3, n_iter=4).fit(X, dt=DT)
     Z = [seg._features(x) for x in X]

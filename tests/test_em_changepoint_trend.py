@@ -11,32 +11,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.stats import multivariate_normal
-from test_em_changepoint import DT, _random_params
+from test_em_changepoint import DT, _random_params, _stacked_log_marginal
 
 from probseg.metrics import f_score
 from probseg.segmenters.em_hsmm.changepoint import ChangepointHSMMSegmenter
 from probseg.segmenters.em_hsmm.stationary import grid_lattice
-
-
-def _stacked(y, params, k, weight):
-    """log of the integral over mu and beta of prod_b N(y_b | mu + (b - c) beta, W)^w
-    N(mu | m, B) N(beta | 0, C), by scipy: the stacked bins are Gaussian with covariance
-    I (x) W / w + J (x) B + tau tau^T (x) C, times the tempering constant."""
-    n, f = y.shape
-    tau = np.arange(n) - (n - 1) / 2.0
-    w_k, b_k, c_k = params.within[k], params.between[k], params.slope[k]
-    cov = (
-        np.kron(np.eye(n), w_k / weight)
-        + np.kron(np.ones((n, n)), b_k)
-        + np.kron(np.outer(tau, tau), c_k)
-    )
-    _, logdet_w = np.linalg.slogdet(w_k)
-    log_c = -0.5 * weight * (f * np.log(2 * np.pi) + logdet_w) + 0.5 * (
-        f * np.log(2 * np.pi) + logdet_w - f * np.log(weight)
-    )
-    mean = np.tile(params.mean[k], n)
-    return float(multivariate_normal(mean, cov).logpdf(y.reshape(-1)) + n * log_c)
 
 
 @pytest.mark.parametrize("weight", [1.0, 0.3])
@@ -52,7 +31,7 @@ def test_segment_score_with_drift_matches_the_stacked_gaussian(weight):
     for i in range(lat.n_segments):
         s, e = int(lat.seg_start[i]), int(lat.seg_end[i])
         got = sc[i] - params.duration(np.array([float(e - s)]))[0]
-        want = [_stacked(z[s:e], params, k, weight) for k in range(2)]
+        want = [_stacked_log_marginal(z[s:e], params, k, weight) for k in range(2)]
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
 
 
@@ -111,3 +90,13 @@ def test_trend_errors():
         ChangepointHSMMSegmenter(init="none", trend="yes").fit(X, dt=DT)
     with pytest.raises(ValueError, match="engine='closed_form'"):
         ChangepointHSMMSegmenter(init="none", trend=True, engine="pyro").fit(X, dt=DT)
+
+
+def test_auto_trend_is_on_with_labels_and_off_without():
+    X, B = _ramps(2, 3)
+    L = [["hold", "reach", "hold", "reach"] for _ in X]
+    assert ChangepointHSMMSegmenter().fit(X, B, L, dt=DT).trend_ is True
+    assert ChangepointHSMMSegmenter(init="none", n_iter=2).fit(X, dt=DT).trend_ is False
+    assert ChangepointHSMMSegmenter(trend=False).fit(X, B, L, dt=DT).trend_ is False
+    labelled_pyro = ChangepointHSMMSegmenter(engine="pyro", refine=True, n_iter=1)
+    assert labelled_pyro.fit(X, B, L, dt=DT).trend_ is False  # the program has no drift

@@ -245,10 +245,12 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
     device : str
         ``"auto"`` (a GPU where torch sees one), ``"cpu"`` or ``"cuda[:N]"``,
         for ``engine="pyro"``.
-    trend : bool
+    trend : bool or "auto"
         Every segment also draws a drift ``beta ~ N(0, C_k)`` per bin, summed
         out in closed form (:mod:`.changepoint_trend`): a slow reach is one
-        segment instead of a staircase. Closed-form engine only.
+        segment instead of a staircase. Closed-form engine only. ``"auto"``
+        (the default): with labels (where each label's drift covariance is
+        estimated from its segments), not for the unsupervised EM.
     proposal : str or None
         A boundary detector whose probabilities enter the model as evidence
         at every bin edge (:mod:`.changepoint_proposal`): the name of a
@@ -288,7 +290,7 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
         engine: str = "closed_form",
         duration="lognormal",
         device: str = "auto",
-        trend: bool = False,
+        trend: bool | str = "auto",
         proposal: str | None = None,
         proposal_weight: float | str = "auto",
         seed: int = 0,
@@ -314,6 +316,11 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
         self.proposal_weight = proposal_weight
         self.seed = seed
 
+    @property
+    def _drift(self) -> bool:
+        """Whether segments have a drift (``trend_`` once fitted)."""
+        return bool(getattr(self, "trend_", self.trend is True))
+
     @classmethod
     def _get_test_params(cls) -> dict:
         return {"n_iter": 3, "emission_weight": 0.3}
@@ -335,9 +342,9 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
         w = self.proposal_weight
         if not (w == "auto" or (isinstance(w, int | float) and np.isfinite(w) and w >= 0)):
             raise ValueError(f"proposal_weight must be 'auto' or a number >= 0; got {w!r}")
-        if not isinstance(self.trend, bool | np.bool_):
-            raise ValueError(f"trend must be True or False; got {self.trend!r}")
-        if self.trend and self.engine == "pyro":
+        if not (self.trend == "auto" or isinstance(self.trend, bool | np.bool_)):
+            raise ValueError(f"trend must be True, False or 'auto'; got {self.trend!r}")
+        if self.trend is True and self.engine == "pyro":
             raise ValueError(
                 "trend=True works with engine='closed_form' (the Pyro program has no drift)"
             )
@@ -366,6 +373,9 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
                 "training data set refine=True (or use engine='closed_form', whose "
                 "labelled fit needs no search)"
             )
+        # "auto": a drift where labels estimate it (closed form); none for unsupervised EM
+        auto = use_labels and self.engine == "closed_form"
+        self.trend_ = bool(auto if self.trend == "auto" else self.trend)
         Z, segs = self._training_bins(X, boundaries if use_labels else None, dt, "change-point")
         self._set_proposal(dt)
         Z = [self._with_evidence(z, x, dt) for z, x in zip(Z, X, strict=True)]
@@ -422,11 +432,11 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
             c = _cumulative(z)
             s_a, e_a, j_a = se[keep, 0], se[keep, 1], sts[keep]
             ybar = (c[0][e_a] - c[0][s_a]) / (e_a - s_a)[:, None]
-            sums = trend.index_sums(z) if self.trend else None
+            sums = trend.index_sums(z) if self._drift else None
             for j in np.unique(j_a):
                 m = j_a == j
                 st.add(int(j), np.ones(int(m.sum())), c, s_a[m], e_a[m], ybar[m])
-                if self.trend:  # least-squares drifts, and their share of the scatter
+                if self._drift:  # least-squares drifts, and their share of the scatter
                     beta, q = trend.hard_slopes(sums, s_a[m], e_a[m])
                     st.s_bb[j] += beta.T @ beta
                     st.s_within[j] -= (beta * q[:, None]).T @ beta
@@ -441,7 +451,7 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
             )
             target = np.repeat(pooled[None], k, axis=0)
         # the bins' scatter about their own segment's mean (line) has L - 1 (L - 2) dof
-        dof = st.n_bins - (2.0 if self.trend else 1.0) * st.n_seg
+        dof = st.n_bins - (2.0 if self._drift else 1.0) * st.n_seg
         return self._m_step(st, target, 1.0, np.maximum(dof, 0.0))
 
     @staticmethod
@@ -485,7 +495,7 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
         else:
             log_a = np.zeros((1, 1))
         slope = np.zeros((k, f, f))
-        if self.trend:
+        if self._drift:
             for j in range(k):
                 tgt = trend.SLOPE_FLOOR * eye
                 slope[j] = (st.s_bb[j] + lam_b * tgt) / (st.n_seg[j] + lam_b)
@@ -571,7 +581,7 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
             ):
                 _, logdet = np.linalg.slogdet(cov)
                 out += -0.5 * strength * (logdet + np.trace(np.linalg.solve(cov, tgt)))
-            if self.trend:
+            if self._drift and params.has_trend:
                 strength = lam if params.k == 1 else _BETWEEN_PSEUDO
                 _, logdet = np.linalg.slogdet(params.slope[j])
                 tr = trend.SLOPE_FLOOR * np.trace(np.linalg.inv(params.slope[j]))
@@ -590,7 +600,7 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
             rots = [params.rotation(k, w) for k in range(params.k)]
             backs = [np.linalg.inv(rot) for rot, _, _ in rots]
             rots2 = [
-                trend.slope_rotation(params.within[k], params.slope[k], w) if self.trend else None
+                trend.slope_rotation(params.within[k], params.slope[k], w) if self._drift else None
                 for k in range(params.k)
             ]
             for z in Z:
@@ -599,7 +609,7 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
                 st.first += first
                 st.trans += xi
                 c = _cumulative(z)
-                sums = trend.index_sums(z) if self.trend else None
+                sums = trend.index_sums(z) if self._drift else None
                 for k, (rot, lam_d, _) in enumerate(rots):
                     keep = gamma[:, k] > 1e-10
                     g = gamma[keep, k]
@@ -615,7 +625,7 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
                     v_g = back @ ((g @ var)[:, None] * back.T)
                     v_gl = back @ (((g * length) @ var)[:, None] * back.T)
                     st.add(k, g, c, s, e, mu, (v_g, v_gl))
-                    if self.trend:  # the drift's moments and its share of the scatter
+                    if self._drift:  # the drift's moments and its share of the scatter
                         s_bb, corr = trend.trend_moments(sums, s, e, g, *rots2[k])
                         st.s_bb[k] += s_bb
                         st.s_within[k] += corr
