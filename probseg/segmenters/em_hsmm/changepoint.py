@@ -714,10 +714,8 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
         return super()._predict_proba(X, dt)
 
     def _features(self, x):
-        z = super()._features(x)
-        if getattr(self, "proposal_model_", None) is None or z is None:
-            return z
-        return self._with_evidence(z, x, self.__dict__.get("_call_dt"))
+        # the dt of the predict call in progress (the detector needs it)
+        return self._with_evidence(super()._features(x), x, self.__dict__.get("_call_dt"))
 
     # --------------------------------------------------------- state I/O
     _STATE = (
