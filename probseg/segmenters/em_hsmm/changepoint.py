@@ -655,11 +655,10 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
             sc = self._weight_cv_scores(X, boundaries, labels, Zg, segs, names, dt, grid)
             # ties: the smaller detector weight, then the weight nearest the fixed one
             near = np.abs(np.log(np.asarray(grid) / UNSUPERVISED_WEIGHT))
-            for g in np.lexsort((near, -sc)):
-                key = (float(sc[g]), -gamma, -float(near[g]))
-                if best is None or key > best[0]:
-                    best = (key, gamma, float(grid[g]), sc)
-                break
+            g = int(np.lexsort((near, -sc))[0])  # the best score, then the nearest weight
+            key = (float(sc[g]), -gamma, -float(near[g]))
+            if best is None or key > best[0]:
+                best = (key, gamma, float(grid[g]), sc)
         _, gamma, weight, sc = best
         self.weight_scores_ = [float(v) for v in sc]
         self.proposal_weight_ = float(gamma)

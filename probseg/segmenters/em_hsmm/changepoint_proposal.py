@@ -32,6 +32,7 @@ from importlib import resources
 from pathlib import Path
 
 import numpy as np
+from scipy.ndimage import maximum_filter1d
 
 __all__ = ["BinsWithEdges", "load_detector", "detector_from_bytes", "edge_evidence", "with_edges"]
 
@@ -99,15 +100,14 @@ def edge_evidence(prob: np.ndarray, n_bins: int, step: int, weight: float) -> np
     prob = np.asarray(prob, dtype=np.float64)
     if prob.ndim != 1 or not np.all(np.isfinite(prob)):
         raise ValueError("the detector's boundary probabilities must be finite, one per sample")
+    # the largest value within half a bin of each sample (windows clipped at the ends;
+    # probabilities are >= 0, so the zero padding never wins)
     half = max(step // 2, 0)
+    near = maximum_filter1d(prob, size=2 * half + 1, mode="constant", cval=0.0)
+    centre = np.arange(1, n_bins) * step  # < len(prob): n_bins = len(prob) // step
+    p = np.clip(near[centre], _P_CLIP, 1.0 - _P_CLIP)
     out = np.zeros(n_bins)
-    t = len(prob)
-    for b in range(1, n_bins):
-        c = b * step
-        lo, hi = max(0, c - half), min(t, c + half + 1)
-        p = float(prob[lo:hi].max()) if hi > lo else 0.0
-        p = min(max(p, _P_CLIP), 1.0 - _P_CLIP)
-        out[b] = weight * np.log(p / (1.0 - p))
+    out[1:] = weight * np.log(p / (1.0 - p))
     return out
 
 

@@ -54,14 +54,17 @@ from pyro.distributions import constraints
 from torch.distributions import transform_to
 
 from .lattice import Lattice
-from .pyro_fit import map_rounds
-from .pyro_model import LDLTransform, covariance_ldl, duration_log_prob, duration_piece
+from .pyro_fit import MAX_SCALE, map_rounds, soft_cap
+from .pyro_model import (
+    LDLTransform,
+    covariance_ldl,
+    duration_log_prob,
+    duration_piece,
+    flat_prior,
+)
 from .torch_lattice import LOG_2PI, ModelDomainError
 
 __all__ = ["CovariancePrior", "ChangepointProgram", "Recording", "fit_map", "log_joint"]
-
-#: cap on a scale that grows as a parameter nears the bound of its support
-_MAX_SCALE = 1e3
 
 
 class CovariancePrior(dist.TorchDistribution):
@@ -91,10 +94,6 @@ class CovariancePrior(dist.TorchDistribution):
 
     def sample(self, sample_shape=()):
         raise NotImplementedError("CovariancePrior is improper: it has no sampler")
-
-
-def _flat(shape, support) -> dist.ImproperUniform:
-    return dist.ImproperUniform(constraints.independent(support, len(shape)), (), shape)
 
 
 class _ExactLogZ(torch.autograd.Function):
@@ -199,7 +198,7 @@ class ChangepointProgram:
 
     def _parameters(self):
         log_pi, log_a = self._chain()
-        mean = pyro.sample("mean", _flat((self.k, self.f), constraints.real))
+        mean = pyro.sample("mean", flat_prior((self.k, self.f), constraints.real, self.tt))
         between = pyro.sample("between", CovariancePrior(self.between_strength, self.target))
         within = pyro.sample("within", CovariancePrior(self.strength, self.eye))
         dur = self.duration(self.k, self.tt)
@@ -353,7 +352,7 @@ class _Coordinates:
             elif name == "dur_mean" and dur.name == "lognormal":
                 sc = anchor["dur_std"] * self.s_seg
             elif name == "dur_std" and dur.name == "lognormal":
-                ratio = (v / (v - dur.floor)).clamp(max=_MAX_SCALE)
+                ratio = (v / (v - dur.floor)).clamp(max=MAX_SCALE)
                 sc = self.s_seg * ratio / math.sqrt(2.0)
             elif v.shape == self.s_seg.shape:
                 sc = self.s_seg.clone()
@@ -371,20 +370,15 @@ class _Coordinates:
             "mean": a["mean"]
             + (self.c_mean @ (z["mean"] * self.s_seg[:, None])[..., None])[..., 0],
             "between": self.c_between
-            @ LDLTransform()(_soft(z["between"] * self.s_seg[:, None, None]))
+            @ LDLTransform()(soft_cap(z["between"] * self.s_seg[:, None, None]))
             @ self.c_between.mT,
             "within": self.c_within
-            @ LDLTransform()(_soft(z["within"] * self.s_bin[:, None, None]))
+            @ LDLTransform()(soft_cap(z["within"] * self.s_bin[:, None, None]))
             @ self.c_within.mT,
         }
         for name, base in self.base.items():
             out[name] = transform_to(self.supports[name])(base + self.scale[name] * z[name])
         return out
-
-
-def _soft(x, cap: float = 10.0):
-    """``x`` near 0, at most ``cap`` in size: one round moves a covariance by at most ``e^cap``."""
-    return cap * torch.tanh(x / cap)
 
 
 def fit_map(

@@ -76,7 +76,7 @@ __all__ = ["resolve_device", "MAPFit", "fit_map", "fit_segmenter_model", "bic", 
 CORE = ("pi", "A", "mu", "sigma", "noise")
 ENGINES = ("closed_form", "pyro")
 #: cap on a scale that grows as a parameter nears the bound of its support
-_MAX_SCALE = 1e3
+MAX_SCALE = 1e3
 
 
 def resolve_device(device) -> torch.device:
@@ -181,11 +181,11 @@ class _Coordinates:
                 sc = torch.sqrt(n_obs / xi.sum(dim=1, keepdim=True).clamp_min(1.0)).expand_as(v)
             elif name == "noise":
                 floor = torch.as_tensor(pri.noise_floor, dtype=v.dtype, device=v.device)
-                sc = math.sqrt(2.0) * (v / (v - floor)).clamp(max=_MAX_SCALE)
+                sc = math.sqrt(2.0) * (v / (v - floor)).clamp(max=MAX_SCALE)
             elif name == "dur_mean" and model.duration.name == "lognormal":
                 sc = anchor["dur_std"] * self.w
             elif name == "dur_std" and model.duration.name == "lognormal":
-                sc = self.w * (v / (v - model.duration.floor)).clamp(max=_MAX_SCALE) / math.sqrt(2)
+                sc = self.w * (v / (v - model.duration.floor)).clamp(max=MAX_SCALE) / math.sqrt(2)
             elif name in model.duration.sites and v.shape == self.w.shape:
                 sc = self.w.clone()
             else:
@@ -201,7 +201,7 @@ class _Coordinates:
         out = {
             "mu": self.anchor["mu"] + (self.chol @ (z["mu"] * w[:, None])[..., None])[..., 0],
             "sigma": self.chol
-            @ LDLTransform()(_soft(z["sigma"] * w[:, None, None]))
+            @ LDLTransform()(soft_cap(z["sigma"] * w[:, None, None]))
             @ self.chol.mT,
         }
         for name, base in self.base.items():
@@ -218,7 +218,7 @@ def _check_conditioning(sigma, limit: float = 1e-6) -> None:
         raise ModelDomainError("a weight covariance is numerically singular")
 
 
-def _soft(x, cap: float = 10.0):
+def soft_cap(x, cap: float = 10.0):
     """``x`` near 0, at most ``cap`` in size: a round moves ``Sigma`` by at most ``e^cap``."""
     return cap * torch.tanh(x / cap)
 

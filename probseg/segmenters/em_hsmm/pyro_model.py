@@ -192,7 +192,7 @@ class ShrinkageInverseWishart(dist.TorchDistribution):
         raise NotImplementedError("ShrinkageInverseWishart is improper: it has no sampler")
 
 
-def _flat(shape, support, tt) -> dist.ImproperUniform:
+def flat_prior(shape, support, tt) -> dist.ImproperUniform:
     """A flat (improper) prior over ``support`` with event shape ``shape``."""
     return dist.ImproperUniform(constraints.independent(support, len(shape)), (), shape)
 
@@ -220,8 +220,8 @@ class LogNormalDuration:
         self.floor = float(floor)
 
     def __call__(self, k: int, tt) -> Distribution:
-        m = pyro.sample("dur_mean", _flat((k,), constraints.real, tt))
-        s = pyro.sample("dur_std", _flat((k,), constraints.greater_than(self.floor), tt))
+        m = pyro.sample("dur_mean", flat_prior((k,), constraints.real, tt))
+        s = pyro.sample("dur_std", flat_prior((k,), constraints.greater_than(self.floor), tt))
         return dist.LogNormal(m, s)
 
     def init(self, p0: HSMMParams) -> dict:
@@ -248,10 +248,9 @@ class GammaDuration:
         self.max_concentration = 1.0 / float(floor) ** 2
 
     def __call__(self, k: int, tt) -> Distribution:
-        a = pyro.sample(
-            "dur_concentration", _flat((k,), constraints.interval(0.0, self.max_concentration), tt)
-        )
-        b = pyro.sample("dur_rate", _flat((k,), constraints.positive, tt))
+        support = constraints.interval(0.0, self.max_concentration)
+        a = pyro.sample("dur_concentration", flat_prior((k,), support, tt))
+        b = pyro.sample("dur_rate", flat_prior((k,), constraints.positive, tt))
         return dist.Gamma(a, b)
 
     def init(self, p0: HSMMParams) -> dict:
@@ -270,8 +269,8 @@ class NegBinomialDuration:
         self.floor = float(floor)
 
     def __call__(self, k: int, tt) -> Distribution:
-        r = pyro.sample("dur_total_count", _flat((k,), constraints.positive, tt))
-        p = pyro.sample("dur_probs", _flat((k,), constraints.unit_interval, tt))
+        r = pyro.sample("dur_total_count", flat_prior((k,), constraints.positive, tt))
+        p = pyro.sample("dur_probs", flat_prior((k,), constraints.unit_interval, tt))
         return dist.NegativeBinomial(total_count=r, probs=p)
 
     def init(self, p0: HSMMParams) -> dict:
@@ -449,11 +448,11 @@ class HSMMModel:
             log_a = torch.log(a)
         else:  # every segment draws its primitive from pi
             log_a = log_pi.expand(k, k)
-        mu = pyro.sample("mu", _flat((k, p), constraints.real, tt))
+        mu = pyro.sample("mu", flat_prior((k, p), constraints.real, tt))
         target = torch.as_tensor(self.priors.target_diag(), **tt)
         sigma = pyro.sample("sigma", ShrinkageInverseWishart(self.priors.cov_strength, target, k))
         floor = torch.as_tensor(self.priors.noise_floor, **tt)
-        noise = pyro.sample("noise", _flat((d,), constraints.greater_than(floor), tt))
+        noise = pyro.sample("noise", flat_prior((d,), constraints.greater_than(floor), tt))
         law = self.duration(k, tt)
         emit = self.emission(k, tt)
         quad, logdet, n_dims = segments.promp_terms(mu, sigma, noise)
