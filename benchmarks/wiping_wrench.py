@@ -44,7 +44,8 @@ NAMES = (
 )
 
 
-def _segments(states: np.ndarray) -> list[tuple[int, int, str]]:
+def phase_segments(states: np.ndarray) -> list[tuple[int, int, str]]:
+    """``(start, end, "phase<n>")`` segments of a per-sample phase number sequence."""
     states = np.asarray(states).astype(np.int64).ravel()
     cuts = np.flatnonzero(np.diff(states) != 0) + 1
     edges = np.concatenate([[0], cuts, [len(states)]])
@@ -102,7 +103,7 @@ def read_wiping(path, channels=("force",)):
                 f"{path}: True_states[{i}] has {len(np.ravel(s))} labels for {len(data)} samples"
             )
         name = NAMES[i] if len(demos) == len(NAMES) else f"wiping_{i:02d}"
-        recs.append(Recording(name, data, _segments(s), dt=float(d.dt)))
+        recs.append(Recording(name, data, phase_segments(s), dt=float(d.dt)))
     dt = float(np.median([r.dt for r in recs]))
     return RecordingSet(
         recs, dt=dt, space="cartesian", dof_names=names, source=SOURCE, licence="SimPL-2.0"
