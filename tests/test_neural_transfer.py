@@ -118,11 +118,18 @@ def test_neural_fit_recordings_bad_input(recset):
         "cartesian",
         ["x", "y", "z"],
     )
-    with (
-        pytest.warns(UserWarning, match="rare"),
-        pytest.raises(ValueError, match="template' needs a training recording"),
-    ):
-        stitch_like(odd, n_tasks=2, options="stats,template", n_basis=12)
+    # the rare labels are left out of the templates (as of the sequences): the
+    # tasks follow the recordings' order and durations of the labels that remain
+    with pytest.warns(UserWarning, match="rare"):
+        out = stitch_like(odd, n_tasks=4, options="stats,template", n_basis=12)
+    kept = {lab for r in odd.recordings for lab in r.labels if not lab.startswith("rare")}
+    assert all(set(labs) <= kept for labs in out.labels)
+    orders = {tuple(lab for lab in r.labels if not lab.startswith("rare")) for r in odd.recordings}
+    assert all(tuple(labs) in orders for labs in out.labels)
+    # so the default pipeline trains on such recordings
+    with pytest.warns(UserWarning, match="rare"):
+        seg = NeuralSegmenter(**TINY).fit_recordings(odd, [0, 1])
+    assert len(seg.predict([odd.recordings[2].data], dt=DT)) == 1
     # a fold whose groups leave no training data cannot be formed at all
     one_group = RecordingSet(
         [Recording(r.name, r.data, r.segments, group="same") for r in recset.recordings], DT

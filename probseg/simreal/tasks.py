@@ -103,7 +103,9 @@ class RecordingPlanner:
     training recording, stretched by a random tempo and jittered per segment
     (:data:`TEMPLATE_TEMPO_SIGMA`, :data:`TEMPLATE_SEGMENT_SIGMA`), so the
     durations keep their correlations and their place in the task. A
-    segment too short for its ProMP becomes a hold of its own length.
+    segment too short for its ProMP becomes a hold of its own length; a
+    segment whose label is not in the library (seen too rarely) is left out,
+    as in ``stats``, and its neighbours meet.
 
     Parameters
     ----------
@@ -135,14 +137,13 @@ class RecordingPlanner:
         if not self.sequences:
             raise ValueError("no training recording has a label that made it into the library")
         self.durations = moving["durations"]
-        self.templates = [
-            (q, dur) for q, dur in moving["per_recording"] if all(lab in known for lab in q)
-        ]
-        if template and not self.templates:
-            raise ValueError(
-                "option 'template' needs a training recording whose labels are all in the "
-                "library; none is"
-            )
+        # a label that did not make it into the library (too few segments) is left
+        # out of a template, as it is of the sequences: its neighbours then meet
+        self.templates = []
+        for q, dur in moving["per_recording"]:
+            keep = [(lab, d) for lab, d in zip(q, dur, strict=True) if lab in known]
+            if keep:
+                self.templates.append(([lab for lab, _ in keep], [d for _, d in keep]))
         self.template = bool(template)
         self.smooth = bool(smooth)
         self.velocity_columns = velocity_columns
