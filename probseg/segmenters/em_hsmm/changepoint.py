@@ -75,6 +75,7 @@ import numpy as np
 from . import changepoint_trend as trend
 from .lattice import Lattice
 from .stationary import UNSUPERVISED_WEIGHT, WEIGHT_GRID, StationaryHSMMSegmenter
+from .supervision import drop_rare_labels
 
 __all__ = ["ChangepointHSMMSegmenter", "segment_log_marginal"]
 
@@ -381,8 +382,7 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
         Z = [self._with_evidence(z, x, dt) for z, x in zip(Z, X, strict=True)]
         if use_labels:
             if self.states == "labels" and labels is not None:
-                labs = [list(lab) for lab in labels]
-                names = sorted({lab for lab_list in labs for lab in lab_list})
+                segs, labs, names, self.dropped_labels_ = drop_rare_labels(segs, labels)
             else:
                 labs = [["segment"] * len(ss) for ss in segs]
                 names = ["segment"]

@@ -61,6 +61,7 @@ from ...metrics import f_score
 from ..base import Segmenter
 from .em import kmeans
 from .lattice import Lattice
+from .supervision import drop_rare_labels
 
 __all__ = ["StationaryHSMMSegmenter", "WEIGHT_GRID", "UNSUPERVISED_WEIGHT", "bin_features"]
 
@@ -350,7 +351,7 @@ class StationaryHSMMSegmenter(Segmenter):
             labels = [["segment"] * (len(b) + 1) for b in boundaries]
         Z, segs = self._training_bins(X, boundaries if use_labels else None, dt, "stationary")
         if use_labels:
-            names = sorted({lab for lab_list in labels for lab in lab_list})
+            segs, labels, names, self.dropped_labels_ = drop_rare_labels(segs, labels)
             self._set_limits([e - s for ss in segs for s, e in ss], Z, dt)
             weight = self._choose_weight(X, boundaries, labels, Z, segs, names, dt)
             model = self._from_labels(Z, segs, labels, names)

@@ -33,6 +33,8 @@ __all__ = [
     "forced_cuts",
     "labelled_cuts",
     "refine_from_labels",
+    "MIN_LABEL_SEGMENTS",
+    "drop_rare_labels",
 ]
 
 #: the values of the ``init`` setting
@@ -172,3 +174,56 @@ def on_working_grid(labelled: dict, grid) -> dict:
             )
         out.append(w)
     return {**labelled, "boundaries": out}
+
+
+#: a training label needs this many segments to become a state of the labelled
+#: HSMMs (``em_stationary``, ``em_changepoint``), as a primitive of the neural
+#: pipeline's library does
+MIN_LABEL_SEGMENTS = 2
+
+
+def drop_rare_labels(segs: list, labels: list, min_segments: int = MIN_LABEL_SEGMENTS):
+    """The labelled segments without those of labels seen fewer than ``min_segments`` times.
+
+    A state fitted to one segment has only the prior for the spread of its
+    segments (its mean's law, its duration), so it is broad, and a broad
+    state explains any stretch of a new recording better than the states
+    that many segments made tight: one approach phase per training
+    recording then labels everything. Those labels are left out, with a
+    warning that names them; their stretches stay in the recordings, and the
+    labels before and after them meet in the transition counts. When every
+    label is that rare, nothing is left out.
+
+    Parameters
+    ----------
+    segs : list of list of (int, int)
+        Each trajectory's labelled segments.
+    labels : list of list of str
+        Their labels.
+
+    Returns
+    -------
+    (segs, labels, names, dropped)
+        The kept segments and labels per trajectory, the sorted kept label
+        names and the sorted dropped ones.
+    """
+    import warnings
+    from collections import Counter
+
+    counts = Counter(str(lab) for lab_list in labels for lab in lab_list)
+    rare = sorted(lab for lab, n in counts.items() if n < int(min_segments))
+    if not rare or len(rare) == len(counts):
+        return [list(s) for s in segs], [list(lab) for lab in labels], sorted(counts), []
+    warnings.warn(
+        f"training labels {rare} have fewer than {int(min_segments)} segments each; they are "
+        "left out of the states (a state from one segment is too broad) and their stretches "
+        "are explained by the other states",
+        UserWarning,
+        stacklevel=3,
+    )
+    out_s, out_l = [], []
+    for ss, lab_list in zip(segs, labels, strict=True):
+        keep = [i for i, lab in enumerate(lab_list) if str(lab) not in rare]
+        out_s.append([ss[i] for i in keep])
+        out_l.append([lab_list[i] for i in keep])
+    return out_s, out_l, sorted(set(counts) - set(rare)), rare
