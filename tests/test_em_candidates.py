@@ -236,6 +236,40 @@ def test_init_from_labels_is_the_closed_form():
         em.init_from_labels(X, boundaries, [[0, 1, 0], [1, 0, 1]], 2, priors)
 
 
+def test_init_from_labels_leaves_out_segments_labelled_minus_one():
+    rng = np.random.default_rng(1)
+    X = [rng.standard_normal((60, 2)), rng.standard_normal((50, 2))]
+    priors = em.Priors(
+        cov_strength=2.0,
+        cov_target=np.full(2, 1e-3),
+        pseudocount=0.5,
+        noise_floor=np.full(2, 1e-4),
+        dur_std_floor=0.02,
+        n_basis=4,
+    )
+    # trajectory 0: label 0 (20), left out (25), label 1 (15); trajectory 1: 1 (30), 0 (20)
+    p = em.init_from_labels(
+        X, [np.array([20, 45]), np.array([30])], [[0, -1, 1], [1, 0]], 2, priors
+    )
+    np.testing.assert_allclose(p.dur_mean, [np.log(20), np.log([15, 30]).mean()])
+    # first labels 0, 1; transitions 0->1 (the neighbours of the left-out segment meet), 1->0
+    np.testing.assert_allclose(np.exp(p.log_a), [[0.5 / 2, 1.5 / 2], [1.5 / 2, 0.5 / 2]])
+
+
+def test_semi_supervised_leaves_out_a_label_seen_once(toy_data):
+    train, test = toy_data
+    labels = [list(lab) for lab in train.labels]
+    labels[0][0] = "seen_once"
+    X = train.trajectories("cartesian")
+    seg = EMHSMMSegmenter(init="labels", **{**FAST, "max_span": 8})
+    with pytest.warns(UserWarning, match=r"\['seen_once'\] have fewer than 2 segments"):
+        seg.fit(X, boundaries=train.boundaries, labels=labels, dt=train.dt)
+    assert "seen_once" not in seg.primitive_names
+    assert sorted(seg.primitive_names) == sorted({s for lab in labels[1:] for s in lab})
+    f = f_score(test.boundaries, seg.predict(test), margin_s=0.1, dt=test.dt)
+    assert f.f >= 0.9, f
+
+
 def test_semi_supervised_recovers_planted_labels_and_boundaries(toy_data):
     train, test = toy_data
     seg = EMHSMMSegmenter(init="labels", **{**FAST, "max_span": 8})

@@ -566,7 +566,8 @@ def init_from_labels(X, boundaries, labels, k: int, priors: Priors) -> HSMMParam
     boundaries : list of ndarray of int
         Interior boundaries of each trajectory.
     labels : list of list of int
-        Label index (``0 <= label < k``) of every segment, ``len(boundaries[i]) + 1``.
+        Label index (``0 <= label < k``) of every segment, ``len(boundaries[i]) + 1``;
+        ``-1`` leaves a segment out of the start.
     k : int
         Number of labels (primitives).
     priors : Priors
@@ -580,4 +581,16 @@ def init_from_labels(X, boundaries, labels, k: int, priors: Priors) -> HSMMParam
                 f"labels[{n}] has {len(lab)} entries for {len(q)} segments "
                 f"(boundaries[{n}] has {len(q) - 1})"
             )
-    return init_params(stats, paths, [[int(v) for v in lab] for lab in labels], k, priors)
+    # a label index of -1 (a label left out) drops the segment: its neighbours meet
+    kept = [
+        [(s, int(v)) for s, v in zip(q, lab, strict=True) if int(v) >= 0]
+        for q, lab in zip(paths, labels, strict=True)
+    ]
+    kept = [pairs for pairs in kept if pairs]
+    return init_params(
+        stats,
+        [[s for s, _ in pairs] for pairs in kept],
+        [[v for _, v in pairs] for pairs in kept],
+        k,
+        priors,
+    )

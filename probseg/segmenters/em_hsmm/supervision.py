@@ -35,6 +35,7 @@ __all__ = [
     "refine_from_labels",
     "MIN_LABEL_SEGMENTS",
     "drop_rare_labels",
+    "rare_labels",
 ]
 
 #: the values of the ``init`` setting
@@ -92,9 +93,15 @@ def labelled_cuts(sources, X, boundaries, labels, dt) -> tuple[list, dict]:
     -------
     cuts : list of ndarray of int64
     labelled : dict
-        ``names`` (sorted labels), ``labels`` (indices), ``boundaries``, ``k``.
+        ``names`` (sorted labels), ``labels`` (indices; -1 for a label with
+        fewer than :data:`MIN_LABEL_SEGMENTS` segments, left out of the start:
+        :func:`rare_labels`), ``boundaries``, ``k``.
     """
-    names, index = label_vocabulary(labels)
+    rare = rare_labels(labels)
+    names, index = label_vocabulary([[s for s in lab if str(s) not in rare] for lab in labels])
+    pos = {n: i for i, n in enumerate(names)}
+    # a rare label's segments are left out of the start (index -1)
+    index = [[pos.get(str(s), -1) for s in lab] for lab in labels]
     forced = forced_cuts(boundaries, [len(x) for x in X], int(sources.spacing))
     cuts = sources.cuts(X, dt, forced)
     return cuts, {"names": names, "labels": index, "boundaries": boundaries, "k": len(names)}
@@ -182,6 +189,28 @@ def on_working_grid(labelled: dict, grid) -> dict:
 MIN_LABEL_SEGMENTS = 2
 
 
+def rare_labels(labels: list, min_segments: int = MIN_LABEL_SEGMENTS, stacklevel: int = 3) -> list:
+    """The sorted labels with fewer than ``min_segments`` segments, warned about; none if all are.
+
+    See :func:`drop_rare_labels` for why they are left out.
+    """
+    import warnings
+    from collections import Counter
+
+    counts = Counter(str(lab) for lab_list in labels for lab in lab_list)
+    rare = sorted(lab for lab, n in counts.items() if n < int(min_segments))
+    if not rare or len(rare) == len(counts):
+        return []
+    warnings.warn(
+        f"training labels {rare} have fewer than {int(min_segments)} segments each; they are "
+        "left out of the states (a state from one segment is too broad) and their stretches "
+        "are explained by the other states",
+        UserWarning,
+        stacklevel=stacklevel,
+    )
+    return rare
+
+
 def drop_rare_labels(segs: list, labels: list, min_segments: int = MIN_LABEL_SEGMENTS):
     """The labelled segments without those of labels seen fewer than ``min_segments`` times.
 
@@ -207,20 +236,10 @@ def drop_rare_labels(segs: list, labels: list, min_segments: int = MIN_LABEL_SEG
         The kept segments and labels per trajectory, the sorted kept label
         names and the sorted dropped ones.
     """
-    import warnings
-    from collections import Counter
-
-    counts = Counter(str(lab) for lab_list in labels for lab in lab_list)
-    rare = sorted(lab for lab, n in counts.items() if n < int(min_segments))
-    if not rare or len(rare) == len(counts):
+    counts = {str(lab) for lab_list in labels for lab in lab_list}
+    rare = rare_labels(labels, min_segments, stacklevel=4)
+    if not rare:
         return [list(s) for s in segs], [list(lab) for lab in labels], sorted(counts), []
-    warnings.warn(
-        f"training labels {rare} have fewer than {int(min_segments)} segments each; they are "
-        "left out of the states (a state from one segment is too broad) and their stretches "
-        "are explained by the other states",
-        UserWarning,
-        stacklevel=3,
-    )
     out_s, out_l = [], []
     for ss, lab_list in zip(segs, labels, strict=True):
         keep = [i for i, lab in enumerate(lab_list) if str(lab) not in rare]
