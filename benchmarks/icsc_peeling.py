@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from benchmarks.wiping_wrench import phase_segments
+from benchmarks.wiping_wrench import phase_segments, read_mat
 
 #: rows of one arm's 13 per channel group, and their column names
 GROUPS = {
@@ -72,8 +72,6 @@ def read_peeling(path, channels=tuple(GROUPS)):
         Cartesian, ``dt`` None; columns ``<arm>_<name>``; and the number of
         quaternion sign flips made.
     """
-    import scipy.io as sio
-
     from probseg.recordings import Recording, RecordingSet
 
     path = Path(path)
@@ -81,14 +79,7 @@ def read_peeling(path, channels=tuple(GROUPS)):
     if unknown or not channels:
         raise ValueError(f"channels must be a non-empty subset of {tuple(GROUPS)}; got {channels}")
     chosen = [c for c in GROUPS if c in channels]
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such file (the peeling MATLAB file)")
-    try:
-        m = sio.loadmat(str(path), squeeze_me=True, struct_as_record=False)
-    except Exception as exc:  # scipy raises several types for a foreign file
-        raise ValueError(f"{path}: not a readable MATLAB v5 file ({exc})") from exc
-    if "Data_noObj" not in m or "True_states_noObj" not in m:
-        raise ValueError(f"{path}: expected the variables 'Data_noObj' and 'True_states_noObj'")
+    m = read_mat(path, ("Data_noObj", "True_states_noObj"), "the peeling MATLAB file")
     raw_d, raw_s = np.asarray(m["Data_noObj"]), np.asarray(m["True_states_noObj"])
     # one demonstration comes out of squeeze_me as the array itself, not a cell of one
     demos = list(raw_d) if raw_d.dtype == object else [raw_d]

@@ -55,6 +55,26 @@ def phase_segments(states: np.ndarray) -> list[tuple[int, int, str]]:
     ]
 
 
+def read_mat(path: Path, variables: tuple[str, str], what: str) -> dict:
+    """The variables of a MATLAB v5 file (squeezed, structs as objects), with clear errors.
+
+    Raises FileNotFoundError when ``path`` (``what``) is absent and ValueError
+    when it is not a readable MATLAB file or lacks one of ``variables``.
+    """
+    import scipy.io as sio
+
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such file ({what})")
+    try:
+        m = sio.loadmat(str(path), squeeze_me=True, struct_as_record=False)
+    except Exception as exc:  # scipy raises several types for a foreign file
+        raise ValueError(f"{path}: not a readable MATLAB v5 file ({exc})") from exc
+    if any(v not in m for v in variables):
+        names = " and ".join(f"'{v}'" for v in variables)
+        raise ValueError(f"{path}: expected the variables {names}")
+    return m
+
+
 def read_wiping(path, channels=("force",)):
     """The demonstrations of ``circular_wiping_dataset.mat`` as a RecordingSet.
 
@@ -71,22 +91,13 @@ def read_wiping(path, channels=("force",)):
         Cartesian, columns x y z then the channels; the folder ``dt`` is the
         median of the recordings' own, which every recording keeps.
     """
-    import scipy.io as sio
-
     from probseg.recordings import Recording, RecordingSet
 
     path = Path(path)
     unknown = [c for c in channels if c not in CHANNELS]
     if unknown:
         raise ValueError(f"channels must be a subset of {tuple(CHANNELS)}; got {unknown}")
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such file (the circular-wiping MATLAB file)")
-    try:
-        m = sio.loadmat(str(path), squeeze_me=True, struct_as_record=False)
-    except Exception as exc:  # scipy raises several types for a foreign file
-        raise ValueError(f"{path}: not a readable MATLAB v5 file ({exc})") from exc
-    if "proc_data" not in m or "True_states" not in m:
-        raise ValueError(f"{path}: expected the variables 'proc_data' and 'True_states'")
+    m = read_mat(path, ("proc_data", "True_states"), "the circular-wiping MATLAB file")
     demos, states = np.atleast_1d(m["proc_data"]), np.atleast_1d(m["True_states"])
     if len(demos) != len(states):
         raise ValueError(f"{path}: {len(demos)} demonstrations but {len(states)} label sequences")

@@ -212,12 +212,8 @@ def test_save_load_round_trip_kinematic(toy_data, tmp_path):
 
 
 # ---------------------------------------------------------- semi-supervised
-def test_init_from_labels_is_the_closed_form():
-    rng = np.random.default_rng(1)
-    X = [rng.standard_normal((60, 2)), rng.standard_normal((50, 2))]
-    boundaries = [np.array([20, 45]), np.array([30])]
-    labels = [[0, 1, 0], [1, 0]]
-    priors = em.Priors(
+def _label_priors() -> em.Priors:
+    return em.Priors(
         cov_strength=2.0,
         cov_target=np.full(2, 1e-3),
         pseudocount=0.5,
@@ -225,6 +221,14 @@ def test_init_from_labels_is_the_closed_form():
         dur_std_floor=0.02,
         n_basis=4,
     )
+
+
+def test_init_from_labels_is_the_closed_form():
+    rng = np.random.default_rng(1)
+    X = [rng.standard_normal((60, 2)), rng.standard_normal((50, 2))]
+    boundaries = [np.array([20, 45]), np.array([30])]
+    labels = [[0, 1, 0], [1, 0]]
+    priors = _label_priors()
     p = em.init_from_labels(X, boundaries, labels, 2, priors)
     # segment lengths: label 0: 20, 15, 20; label 1: 25, 30
     np.testing.assert_allclose(p.dur_mean, [np.log([20, 15, 20]).mean(), np.log([25, 30]).mean()])
@@ -239,14 +243,7 @@ def test_init_from_labels_is_the_closed_form():
 def test_init_from_labels_leaves_out_segments_labelled_minus_one():
     rng = np.random.default_rng(1)
     X = [rng.standard_normal((60, 2)), rng.standard_normal((50, 2))]
-    priors = em.Priors(
-        cov_strength=2.0,
-        cov_target=np.full(2, 1e-3),
-        pseudocount=0.5,
-        noise_floor=np.full(2, 1e-4),
-        dur_std_floor=0.02,
-        n_basis=4,
-    )
+    priors = _label_priors()
     # trajectory 0: label 0 (20), left out (25), label 1 (15); trajectory 1: 1 (30), 0 (20)
     p = em.init_from_labels(
         X, [np.array([20, 45]), np.array([30])], [[0, -1, 1], [1, 0]], 2, priors
