@@ -29,7 +29,6 @@ from . import em, search
 
 __all__ = [
     "check_settings",
-    "label_vocabulary",
     "forced_cuts",
     "labelled_cuts",
     "refine_from_labels",
@@ -59,13 +58,6 @@ def check_settings(init, n_primitives, proposal_threshold, model=None) -> None:
             "init='labels' takes the number of primitives from the training labels; "
             f"leave n_primitives None (got {n_primitives})"
         )
-
-
-def label_vocabulary(labels: list) -> tuple[list[str], list[list[int]]]:
-    """The sorted label names and every trajectory's labels as indices into them."""
-    names = sorted({str(s) for lab in labels for s in lab})
-    index = {n: i for i, n in enumerate(names)}
-    return names, [[index[str(s)] for s in lab] for lab in labels]
 
 
 def forced_cuts(boundaries: list, lengths: list, spacing: int) -> list[np.ndarray]:
@@ -98,7 +90,7 @@ def labelled_cuts(sources, X, boundaries, labels, dt) -> tuple[list, dict]:
         :func:`rare_labels`), ``boundaries``, ``k``.
     """
     rare = rare_labels(labels)
-    names, index = label_vocabulary([[s for s in lab if str(s) not in rare] for lab in labels])
+    names = sorted({str(s) for lab in labels for s in lab} - set(rare))
     pos = {n: i for i, n in enumerate(names)}
     # a rare label's segments are left out of the start (index -1)
     index = [[pos.get(str(s), -1) for s in lab] for lab in labels]
@@ -236,13 +228,13 @@ def drop_rare_labels(segs: list, labels: list, min_segments: int = MIN_LABEL_SEG
         The kept segments and labels per trajectory, the sorted kept label
         names and the sorted dropped ones.
     """
-    counts = {str(lab) for lab_list in labels for lab in lab_list}
+    seen = {str(lab) for lab_list in labels for lab in lab_list}
     rare = rare_labels(labels, min_segments, stacklevel=4)
     if not rare:
-        return [list(s) for s in segs], [list(lab) for lab in labels], sorted(counts), []
+        return [list(s) for s in segs], [list(lab) for lab in labels], sorted(seen), []
     out_s, out_l = [], []
     for ss, lab_list in zip(segs, labels, strict=True):
         keep = [i for i, lab in enumerate(lab_list) if str(lab) not in rare]
         out_s.append([ss[i] for i in keep])
         out_l.append([lab_list[i] for i in keep])
-    return out_s, out_l, sorted(set(counts) - set(rare)), rare
+    return out_s, out_l, sorted(seen - set(rare)), rare
