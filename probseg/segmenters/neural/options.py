@@ -81,6 +81,11 @@ def check_settings(seg) -> None:
         v = getattr(seg, name)
         if int(v) != v or v < 1:
             raise ValueError(f"{name} must be a positive integer; got {v!r}")
+    v = seg.stitched_steps
+    if v is not None and (
+        isinstance(v, bool) or not isinstance(v, (int, float, np.integer)) or int(v) != v or v < 1
+    ):
+        raise ValueError(f"stitched_steps must be a positive integer or None; got {v!r}")
     if seg.signals not in SIGNAL_MODES:
         raise ValueError(f"signals must be one of {SIGNAL_MODES}; got {seg.signals!r}")
     shared = None

@@ -22,6 +22,8 @@ spread (:meth:`probseg.simreal.AugmentConfig.for_space`).
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from ...simreal import AugmentConfig, augment, stitch_like
@@ -31,7 +33,44 @@ from .inputs import position_columns_of
 from .networks import torch_and_device
 from .options import parse_transfer, stitching_options
 
-__all__ = ["finetune_on_recordings", "train_on_recordings"]
+__all__ = [
+    "MIN_STITCHED_TASKS",
+    "finetune_on_recordings",
+    "stitched_corpus_size",
+    "train_on_recordings",
+]
+
+#: the fewest tasks a ``stitched_steps`` bound leaves (a tenth of them validate)
+MIN_STITCHED_TASKS = 20
+
+
+def stitched_corpus_size(n_tasks: int, max_steps, lengths, dt, model_dt) -> tuple[int, str | None]:
+    """Tasks to stitch under a bound on the corpus, and a note when it binds.
+
+    The tasks of :func:`probseg.simreal.stitch_like` follow the training
+    recordings (their label sequences and durations), so one task is
+    estimated at the training recordings' mean length, in steps of the
+    model's rate (``lengths`` in samples at ``dt``; the network runs at
+    ``model_dt``). The corpus is cut to ``floor(max_steps / that)`` tasks,
+    but never below :data:`MIN_STITCHED_TASKS` (nor above ``n_tasks``);
+    ``max_steps=None`` leaves it unbounded.
+    """
+    n_tasks = int(n_tasks)
+    if max_steps is None or not len(lengths):
+        return n_tasks, None
+    ratio = 1.0 if dt is None or model_dt is None else float(dt) / float(model_dt)
+    per_task = max(1.0, float(np.mean(lengths)) * ratio)
+    fit = int(max_steps // per_task)
+    if fit >= n_tasks:
+        return n_tasks, None
+    n = min(n_tasks, max(MIN_STITCHED_TASKS, fit))
+    if n == n_tasks:
+        return n_tasks, None
+    note = (
+        f"stitched corpus bounded by stitched_steps={int(max_steps)}: {n} tasks instead of "
+        f"{n_tasks} (about {per_task:.0f} model steps each, the training recordings' mean length)"
+    )
+    return n, note
 
 
 def train_on_recordings(seg, recordings, indices=None, dt=None, n_stitched=None):
@@ -67,10 +106,20 @@ def train_on_recordings(seg, recordings, indices=None, dt=None, n_stitched=None)
             seg.calibrate(real_x, real_b, dt=dt_use)
         return seg
     seg.members_ = []
+    n_tasks, bound_note = stitched_corpus_size(
+        int(n_stitched or seg.stitched_n),
+        seg.stitched_steps,
+        [len(x) for x in real_x],
+        dt_use,
+        seg.model_dt if dt_use is not None else None,
+    )
+    seg.n_stitched_ = n_tasks
+    if bound_note:
+        warnings.warn(bound_note, stacklevel=3)
     gen = stitch_like(
         recordings,
         idx,
-        n_tasks=int(n_stitched or seg.stitched_n),
+        n_tasks=n_tasks,
         seed=seg.seed,
         options=stitching_options(opts),
         dt=dt_use,
@@ -79,10 +128,10 @@ def train_on_recordings(seg, recordings, indices=None, dt=None, n_stitched=None)
     # the "periodic" features for "auto": real speeds differ in scale from
     # stitched ones, and a periodic phase must be told from the reach before it
     seg._fit_with(gen.X, gen.boundaries, gen.labels, dt_use, auto_features="periodic", space=space)
-    seg.transfer_notes_ = list(gen.notes)
+    seg.transfer_notes_ = list(gen.notes) + ([bound_note] if bound_note else [])
     seg.synthetic_val_f_ = seg.val_f_
     if "finetune" in opts and seg.finetune_epochs > 0:
-        finetune_on_recordings(seg, gen, real_x, real_b, real_l, dt_use, n_stitched)
+        finetune_on_recordings(seg, gen, real_x, real_b, real_l, dt_use, n_tasks)
     if "decode" in opts:
         ratio = 1.0 if dt_use is None or seg.model_dt_ is None else dt_use / seg.model_dt_
         seg.grammar_ = sequence_grammar(
@@ -96,8 +145,9 @@ def train_on_recordings(seg, recordings, indices=None, dt=None, n_stitched=None)
 def finetune_on_recordings(seg, gen, real_x, real_b, real_l, dt, n_stitched=None) -> None:
     """Train ``seg``'s network ``finetune_epochs`` more epochs on augmented recordings.
 
-    Every training recording gives ``stitched_n // (2 * len(real_x))``
-    augmented copies (at the noise level measured in them, with the changes
+    Every training recording gives ``n_stitched // (2 * len(real_x))``
+    augmented copies (``n_stitched``: the tasks stitched, default the
+    ``stitched_n`` setting) (at the noise level measured in them, with the changes
     of their space, :meth:`AugmentConfig.for_space`; a copy that lost a
     boundary is dropped), mixed with as many of the stitched tasks ``gen``;
     the learning rate is a third of ``lr``, and the epoch with the best F on

@@ -101,6 +101,17 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
         :mod:`probseg.simreal`. :meth:`fit` ignores it.
     stitched_n : int
         Tasks stitched by :meth:`fit_recordings`.
+    stitched_steps : int or None
+        Bound on that corpus in steps of the model's rate (training time
+        grows with it): ``stitched_n`` is cut to as many tasks as fit, each
+        counted at the training recordings' mean length, but never to fewer
+        than 20 (:func:`~.recordings.stitched_corpus_size`; the fine-tuning
+        mixture is sized from the same count). The default, 2,000,000 steps
+        (about 11 hours of movement at 0.02 s), leaves recordings of a few
+        minutes their ``stitched_n`` tasks and keeps long ones, which are
+        long again when upsampled to ``model_dt``, from a corpus of tens of
+        millions of steps. None: no bound. The count used is
+        ``n_stitched_``, and a note in ``transfer_notes_`` says when it bound.
     finetune_epochs : int
         Epochs of the ``finetune`` option.
     duration_prior : bool
@@ -192,6 +203,7 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
         features: str = "auto",
         transfer: str = "stats,template,smooth,rest,augment,finetune,decode",
         stitched_n: int = 400,
+        stitched_steps: int | None = 2_000_000,
         finetune_epochs: int = 10,
         duration_prior: bool = True,
         decode_scale: float | None = 1.0,
@@ -225,6 +237,7 @@ class NeuralSegmenter(TrainingMixin, Segmenter):
         self.features = features
         self.transfer = transfer
         self.stitched_n = stitched_n
+        self.stitched_steps = stitched_steps
         self.finetune_epochs = finetune_epochs
         self.duration_prior = duration_prior
         self.decode_scale = decode_scale
