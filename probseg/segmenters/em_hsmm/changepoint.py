@@ -263,6 +263,9 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
         0 or 1, chosen with the emission weight by the same inner
         leave-one-out (ties to 0, the model without the detector); without
         labels, 1 (the product of experts).
+    standardise : {"set", "recording"}
+        As for ``em_stationary``: ``"recording"`` centres and scales every
+        recording by its own statistics first.
     seed : int
         Unused (the fit has no random step); kept for the common interface.
     """
@@ -294,6 +297,7 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
         trend: bool | str = "auto",
         proposal: str | None = None,
         proposal_weight: float | str = "auto",
+        standardise: str = "set",
         seed: int = 0,
     ):
         self.init = init
@@ -315,6 +319,7 @@ class ChangepointHSMMSegmenter(StationaryHSMMSegmenter):
         self.trend = trend
         self.proposal = proposal
         self.proposal_weight = proposal_weight
+        self.standardise = standardise
         self.seed = seed
 
     @property

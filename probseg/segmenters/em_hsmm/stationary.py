@@ -13,7 +13,11 @@ Gaussian over short windows of the signal:
 * the recording is cut into bins of ``bin_s`` seconds (``bin_samples``
   samples); the features of a bin are the mean of the Gaussian-smoothed
   signal over it and ``log`` of its mean absolute velocity per channel (how
-  much each channel moves), standardised over the training data;
+  much each channel moves), standardised over the training data; with
+  ``standardise="recording"`` every recording's columns are first centred
+  and scaled by its own mean and spread (:func:`per_recording`), so that a
+  sensor's offset or gain that differs between recordings is not read as
+  a different activity;
 * state ``k`` scores a bin ``y`` by ``w log N(y | m_k, S_k)`` with a full
   covariance ``S_k``, shrunk toward the identity by ``cov_prior_strength``
   pseudo-bins; the weight ``w`` (``emission_weight``) tempers the bins, which
@@ -63,7 +67,17 @@ from .em import kmeans
 from .lattice import Lattice
 from .supervision import drop_rare_labels
 
-__all__ = ["StationaryHSMMSegmenter", "WEIGHT_GRID", "UNSUPERVISED_WEIGHT", "bin_features"]
+__all__ = [
+    "STANDARDISE",
+    "StationaryHSMMSegmenter",
+    "WEIGHT_GRID",
+    "UNSUPERVISED_WEIGHT",
+    "bin_features",
+    "per_recording",
+]
+
+#: the ``standardise`` settings: the training set's statistics, or each recording's own
+STANDARDISE = ("set", "recording")
 
 #: tempering weights tried by ``emission_weight="auto"`` (increasing)
 WEIGHT_GRID = (0.01, 0.03, 0.1, 0.3, 1.0)
@@ -74,6 +88,19 @@ _DUR_SIGMA_FLOOR = 0.3  # lowest log-duration spread (log units)
 #: shortest unsupervised segment in bins (0.5 s at the default bins): the
 #: brief movement between two activities is not an activity of its own
 _UNSUPERVISED_MIN_BINS = 5
+
+
+def per_recording(x: np.ndarray) -> np.ndarray:
+    """``x`` (T, D) with every column centred and scaled by its own mean and spread.
+
+    A column that does not vary (spread at most ``1e-12`` times its level) is
+    only centred.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    mean = x.mean(axis=0)
+    sd = x.std(axis=0)
+    flat = sd <= 1e-12 * (np.abs(mean) + 1.0)
+    return (x - mean) / np.where(flat, 1.0, sd)
 
 
 def _smooth(x: np.ndarray, step: int) -> np.ndarray:
@@ -251,6 +278,13 @@ class StationaryHSMMSegmenter(Segmenter):
     covariance : {"full", "diagonal"}
         Each state's covariance over the features: every entry (default), or
         the variances only (fewer parameters for the BIC to count).
+    standardise : {"set", "recording"}
+        ``"set"`` (default): the features are standardised with the training
+        data's statistics only. ``"recording"``: every recording (in training
+        and at prediction) is first centred and scaled column by column by its
+        own statistics (:func:`per_recording`): levels that shift between
+        recordings (a force sensor's bias, an orientation) no longer separate
+        states, at the price of the absolute levels.
     seed : int
         Seed of the k-means starts.
     """
@@ -278,6 +312,7 @@ class StationaryHSMMSegmenter(Segmenter):
         tol: float = 1e-5,
         cov_prior_strength: float = 5.0,
         covariance: str = "full",
+        standardise: str = "set",
         seed: int = 0,
     ):
         self.init = init
@@ -295,6 +330,7 @@ class StationaryHSMMSegmenter(Segmenter):
         self.tol = tol
         self.cov_prior_strength = cov_prior_strength
         self.covariance = covariance
+        self.standardise = standardise
         self.seed = seed
 
     @classmethod
@@ -322,6 +358,8 @@ class StationaryHSMMSegmenter(Segmenter):
             raise ValueError(f"n_iter must be >= 0; got {self.n_iter!r}")
         if not self.cov_prior_strength > 0:
             raise ValueError(f"cov_prior_strength must be > 0; got {self.cov_prior_strength!r}")
+        if self.standardise not in STANDARDISE:
+            raise ValueError(f"standardise must be one of {STANDARDISE}; got {self.standardise!r}")
 
     def _bin(self, X, boundaries, dt) -> int:
         if self.bin_samples is not None:
@@ -384,6 +422,7 @@ class StationaryHSMMSegmenter(Segmenter):
         ``feat_scale_``; ``segs`` is None without ``boundaries``.
         """
         step = self._bin(X, boundaries, dt)
+        X = [self._standardised(x) for x in X]
         for i, x in enumerate(X):
             if len(x) < 2 * step:
                 raise ValueError(
@@ -660,10 +699,15 @@ class StationaryHSMMSegmenter(Segmenter):
             self.means_, self.covs_, self.dur_mu_, self.dur_sigma_, self.log_pi_, self.log_a_
         )
 
+    def _standardised(self, x: np.ndarray) -> np.ndarray:
+        """``x``, or with ``standardise="recording"`` its :func:`per_recording` version."""
+        return per_recording(x) if self.standardise == "recording" else x
+
     def _features(self, x: np.ndarray) -> np.ndarray | None:
         """Standardised bin features; None for a trajectory shorter than two bins."""
         if len(x) < 2 * self.bin_samples_:
             return None
+        x = self._standardised(x)
         return (
             bin_features(x, self.bin_samples_, self.vel_scale_) - self.feat_mean_
         ) / self.feat_scale_
