@@ -60,10 +60,7 @@ def stitched_corpus_size(n_tasks: int, max_steps, lengths, dt, model_dt) -> tupl
         return n_tasks, None
     ratio = 1.0 if dt is None or model_dt is None else float(dt) / float(model_dt)
     per_task = max(1.0, float(np.mean(lengths)) * ratio)
-    fit = int(max_steps // per_task)
-    if fit >= n_tasks:
-        return n_tasks, None
-    n = min(n_tasks, max(MIN_STITCHED_TASKS, fit))
+    n = min(n_tasks, max(MIN_STITCHED_TASKS, int(max_steps // per_task)))
     if n == n_tasks:
         return n_tasks, None
     note = (
