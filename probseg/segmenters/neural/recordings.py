@@ -108,7 +108,7 @@ def train_on_recordings(seg, recordings, indices=None, dt=None, n_stitched=None)
         seg.stitched_steps,
         [len(x) for x in real_x],
         dt_use,
-        seg.model_dt if dt_use is not None else None,
+        seg.model_dt,
     )
     seg.n_stitched_ = n_tasks
     if bound_note:
