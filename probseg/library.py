@@ -545,6 +545,5 @@ def library_from_recordings(recordings, indices=None, min_demos: int = 2, **kwar
         dof_names=recordings.dof_names,
         dt=recordings.dt,
         robot=recordings.robot,
-        source=f"labelled recordings {getattr(recordings, 'path', '')}",
-        **kwargs,
+        **{"source": f"labelled recordings {getattr(recordings, 'path', '')}", **kwargs},
     )

@@ -736,6 +736,20 @@ class StationaryHSMMSegmenter(Segmenter):
     def _predict_labels(self, X, dt):
         return [[self.state_names_[k] for k in states] for _, _, states in self._decoded(X)]
 
+    def to_library(self, X, dt=None, **kwargs):
+        """A ProMP library of this model's segmentation of ``X``: a primitive per state.
+
+        The fitted model cuts the demonstrations ``X`` (a RecordingSet or a
+        list of arrays) and names every segment by its state; each state's
+        ProMP is fitted to its segments by ridge regression. Settings
+        (``space``, ``dof_names``, ``robot``, ``n_basis``, ``min_demos`` and
+        those of :class:`~probseg.library.PrimitiveLibrary`) and errors:
+        :func:`.segment_library.segmentation_library`.
+        """
+        from .segment_library import segmentation_library
+
+        return segmentation_library(self, X, dt, **kwargs)
+
     def _predict_proba(self, X, dt):
         model = self._model()
         out = []
