@@ -18,8 +18,14 @@ demonstrations is not known in advance.
 
 Rows per regime, F at ±0.1 s (and ±0.5 s) on the test tasks, micro-averaged:
 
-* ``closed_loop``: the neural detector trained on the learned library's tasks;
-* ``em_hsmm``: the EM learner's own Viterbi boundaries (unsupervised);
+* ``closed_loop``: the loop's detector (its defaults: two rounds, the
+  detector trained on the learned library's tasks and on the demonstrations
+  cut by the EM stage; :class:`~probseg.segmenters.closed_loop.ClosedLoopSegmenter`);
+* ``loop_round1_stitched``: the loop as it was before those defaults, in the
+  same run: a detector trained on the stitched tasks of the first round's
+  library alone (the same EM fit, library and tasks);
+* ``em_hsmm``: the EM learner's own Viterbi boundaries (unsupervised), of the
+  last round; ``em_hsmm_round1``: of the first (with one round, the same);
 * ``zvc``: the zero-velocity detector with its default settings (unsupervised);
 * ``neural_supervised``: the neural detector trained on the labelled training
   tasks (the paper's route, which uses the labels), for reference.
@@ -34,6 +40,7 @@ Usage::
 
     python -m benchmarks.closed_loop [--n-train 200] [--n-test 100] [--n-stitched 400]
         [--regime rest|blend|both] [--seed 0] [--em KEY=VALUE ...] [--csv FILE]
+        [--rounds 2] [--no-self-train]
 
 ``--em KEY=VALUE`` (repeatable) sets an EM/HSMM setting of the loop's first
 stage (the value read as JSON where it parses, else as a string), e.g.
@@ -72,7 +79,15 @@ TINY_NEURAL = {"epochs": 2, "width": 8, "depth": 2}
 
 
 def run_regime(
-    regime: str, n_train: int, n_test: int, n_stitched: int, seed: int, tiny=False, em=None
+    regime: str,
+    n_train: int,
+    n_test: int,
+    n_stitched: int,
+    seed: int,
+    tiny=False,
+    em=None,
+    rounds: int = 2,
+    self_train: bool = True,
 ):
     """The rows of one regime (see the module docstring)."""
     from benchmarks.compare.data import generated_set
@@ -113,6 +128,8 @@ def run_regime(
         detector=neural_kw or None,
         n_stitched=n_stitched,
         library_demos=10,
+        self_train=self_train,
+        rounds=rounds,
         seed=seed,
     )
     with warnings.catch_warnings():
@@ -121,8 +138,16 @@ def run_regime(
         loop.fit(Xtr, dt=train.dt)
         t_loop = time.perf_counter() - t0
     k = int(loop.n_primitives_)
+    first = loop.em_stages[0]
+    k1 = int(first.n_primitives_)
+    rows.append(score(first, float("nan"), method="em_hsmm_round1", K=k1))
     rows.append(score(loop.em_segmenter, float("nan"), method="em_hsmm", K=k))
     rows.append(score(loop, t_loop, method="closed_loop", K=k))
+    # the previous loop: the first round's library, its stitched tasks alone
+    t0 = time.perf_counter()
+    lib1 = first.to_library(n_demos=10, seed=seed)
+    old = NeuralSegmenter(**neural_kw, seed=seed).fit(loop.stitched_tasks(lib1))
+    rows.append(score(old, time.perf_counter() - t0, method="loop_round1_stitched", K=k1))
     t0 = time.perf_counter()
     zvc = get_segmenter("zvc").fit(Xtr, dt=train.dt)
     rows.append(score(zvc, time.perf_counter() - t0, method="zvc"))
@@ -143,6 +168,12 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--csv", default=None, help="also write the rows to this CSV file")
     ap.add_argument("--tiny", action="store_true", help="tiny settings (smoke test)")
+    ap.add_argument("--rounds", type=int, default=2, help="EM -> detector rounds of the loop")
+    ap.add_argument(
+        "--no-self-train",
+        action="store_true",
+        help="train the loop's detector on the stitched tasks only",
+    )
     ap.add_argument(
         "--em", action="append", default=[], metavar="KEY=VALUE", help="an EM/HSMM setting"
     )
@@ -158,6 +189,8 @@ def main(argv=None) -> int:
             em[key] = text
     if min(args.n_train, args.n_test, args.n_stitched) < 2:
         ap.error("--n-train, --n-test and --n-stitched must be >= 2")
+    if args.rounds < 1:
+        ap.error("--rounds must be >= 1")
     regimes = ["rest", "blend"] if args.regime == "both" else [args.regime]
     import torch
 
@@ -165,18 +198,27 @@ def main(argv=None) -> int:
     rows = []
     cols = ("F", "P", "R")
     print(
-        f"{'regime':<6} {'method':<18} "
+        f"{'regime':<6} {'method':<20} "
         + " ".join(f"{c:>6}" for c in cols)
         + f" {'F@0.5s':>7} {'K':>3} {'fit_s':>7}"
     )
+    print(f"loop: rounds {args.rounds}, self_train {not args.no_self_train}; threads 1")
     for regime in regimes:
         for row in run_regime(
-            regime, args.n_train, args.n_test, args.n_stitched, args.seed, args.tiny, em
+            regime,
+            args.n_train,
+            args.n_test,
+            args.n_stitched,
+            args.seed,
+            args.tiny,
+            em,
+            rounds=args.rounds,
+            self_train=not args.no_self_train,
         ):
             rows.append(row)
             k = row.get("K", "")
             print(
-                f"{regime:<6} {row['method']:<18} {row['F']:>6.3f} {row['P']:>6.3f} "
+                f"{regime:<6} {row['method']:<20} {row['F']:>6.3f} {row['P']:>6.3f} "
                 f"{row['R']:>6.3f} {row['F_0.5s']:>7.3f} {k!s:>3} {row['fit_s']:>7.1f}",
                 flush=True,
             )

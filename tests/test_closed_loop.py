@@ -92,6 +92,9 @@ def test_fit_recordings_n_stitched_is_for_that_fit_only(recset):
         ({"detector": {"seed": 3}}, "give the seed"),
         ({"n_stitched": 2}, "n_stitched"),
         ({"library_demos": 1}, "library_demos"),
+        ({"rounds": 0}, "rounds must be an integer >= 1"),
+        ({"rounds": 1.5}, "rounds must be an integer >= 1"),
+        ({"self_train": 1}, "self_train must be True or False"),
     ],
 )
 def test_bad_settings_are_named(tasks, bad, match):
@@ -108,3 +111,71 @@ def test_registered_and_a_file_without_its_detector_is_refused(tasks, tmp_path):
     del js["detector"]
     with pytest.raises(ValueError, match="lacks its detector"):
         ClosedLoopSegmenter()._set_state(js, arrays)
+
+
+def test_a_second_round_starts_from_the_first_detector(tasks, monkeypatch):
+    """Round 2's EM is started from round 1's detector (its file's bytes); the detector
+    of the last round is the one kept, and every round is recorded."""
+    from probseg.segmenters.em_hsmm.candidates import digest
+
+    saved = []
+    orig = ClosedLoopSegmenter._new_detector
+
+    def spy(self):
+        det = orig(self)
+        real_save = det.save
+
+        def save(path):
+            real_save(path)
+            with open(path, "rb") as fh:
+                saved.append(fh.read())
+
+        det.save = save
+        return det
+
+    monkeypatch.setattr(ClosedLoopSegmenter, "_new_detector", spy)
+    seg = _fitted_with(tasks, rounds=2)
+    first, second = seg.em_stages
+    assert first.init != "proposal" and first.candidates == "speed"  # the settings given
+    assert second.init == "proposal" and second is seg.em_segmenter
+    assert second.candidates.endswith("detector0.npz")
+    assert len(saved) == 1 and second.proposal_sha256_ == digest(saved[0])
+    assert [r["n_primitives"] for r in seg.rounds_] == [first.n_primitives_, second.n_primitives_]
+    assert seg.n_primitives_ == second.n_primitives_
+    assert seg.synthetic_val_f_ == seg.detector_.val_f_ == seg.rounds_[-1]["synthetic_val_f"]
+
+
+@pytest.mark.parametrize("self_train", [True, False])
+def test_self_training_adds_the_demonstrations_with_the_em_cuts(tasks, monkeypatch, self_train):
+    from probseg.segmenters.neural import NeuralSegmenter
+
+    calls = []
+    real_fit = NeuralSegmenter.fit
+
+    def spy(det, X, boundaries=None, labels=None, dt=None):
+        calls.append((X, boundaries, labels))
+        return real_fit(det, X, boundaries, labels, dt=dt)
+
+    monkeypatch.setattr(NeuralSegmenter, "fit", spy)
+    seg = _fitted_with(tasks, self_train=self_train)
+    X = tasks.trajectories("cartesian")
+    ((TX, TB, TL),) = calls
+    n = seg.n_stitched_
+    if not self_train:  # the stitched data set alone
+        assert len(TX) == n and TB is None
+        return
+    assert len(TX) == n + len(X)
+    em = seg.em_segmenter
+    for x, tx in zip(X, TX[n:], strict=True):
+        np.testing.assert_array_equal(x, tx)
+    for b, tb in zip(em.predict(X, dt=tasks.dt), TB[n:], strict=True):
+        np.testing.assert_array_equal(b, tb)
+    assert TL[n:] == em.predict_labels(X, dt=tasks.dt)
+    assert set(lab for ls in TL for lab in ls) <= set(em.promps())
+
+
+def _fitted_with(tasks, **settings):
+    seg = ClosedLoopSegmenter(**dict(ClosedLoopSegmenter._get_test_params(), **settings))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return seg.fit(tasks.trajectories("cartesian"), dt=tasks.dt)

@@ -149,8 +149,12 @@ def test_closed_loop_benchmark_runs_at_a_tiny_size(capsys):
     assert closed_loop.main(["--tiny", "--n-train", "6", "--n-test", "3", "--n-stitched", "6",
                              "--regime", "rest"]) == 0  # fmt: skip
     out = capsys.readouterr().out
-    for method in ("closed_loop", "em_hsmm", "zvc", "neural_supervised"):
+    methods = ("closed_loop", "loop_round1_stitched", "em_hsmm", "em_hsmm_round1", "zvc")
+    for method in methods + ("neural_supervised",):
         assert f"rest   {method}" in out
+    assert "loop: rounds 2, self_train True" in out
+    with pytest.raises(SystemExit):
+        closed_loop.main(["--tiny", "--rounds", "0"])
 
 
 def test_closed_loop_benchmark_takes_em_settings(capsys):
@@ -165,7 +169,8 @@ def test_closed_loop_benchmark_takes_em_settings(capsys):
         "--em",
         "init_primitives=8",
     ]
-    assert closed_loop.main(argv + em_args) == 0
-    assert "blend  closed_loop" in capsys.readouterr().out
+    assert closed_loop.main(argv + em_args + ["--rounds", "1", "--no-self-train"]) == 0
+    out = capsys.readouterr().out
+    assert "blend  closed_loop" in out and "loop: rounds 1, self_train False" in out
     with pytest.raises(SystemExit):
         closed_loop.main(argv + ["--em", "init"])
