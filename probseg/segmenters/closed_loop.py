@@ -91,8 +91,9 @@ class ClosedLoopSegmenter(Segmenter):
     detector_ : NeuralSegmenter
         The trained detector (saved).
     synthetic_val_f_ : float or None
-        The detector's F on its held-out stitched tasks (the synthetic side of
-        the synthetic-to-real gap).
+        The last detector's F on its held-out tenth of its training data (the
+        synthetic side of the synthetic-to-real gap); with ``self_train`` that
+        tenth also holds demonstrations scored against the EM stage's cuts.
     """
 
     supervised = False
