@@ -211,6 +211,12 @@ class ClosedLoopSegmenter(Segmenter):
         tasks = self.stitched_tasks(lib, n_tasks)
         det = self._new_detector()
         if self.self_train:  # the demonstrations, cut and named by the EM stage
+            if (tasks.dt is None) != (dt is None) or (
+                dt is not None and not np.isclose(tasks.dt, dt, rtol=1e-6)
+            ):
+                raise RuntimeError(  # the library is at the data's rate by construction
+                    f"the stitched tasks' dt {tasks.dt} is not the demonstrations' {dt}"
+                )
             view = det._dataset_view(tasks, tasks.dt)[0]
             TX = list(tasks.trajectories(view)) + list(X)
             TB = list(tasks.boundaries) + list(em.predict(X, dt=dt))
