@@ -137,7 +137,8 @@ def test_bad_calls_are_refused(fitted):
         seg.to_library(X, dt=DT, min_demos=1)
     with pytest.raises(ValueError, match="n_basis"):
         seg.to_library(X, dt=DT, n_basis=1)
-    with pytest.raises(ValueError, match="'source'"):
-        seg.to_library(X, dt=DT, source="mine")
+    for key in ("source", "settings", "indices"):
+        with pytest.raises(ValueError, match=f"'{key}'"):
+            seg.to_library(X, dt=DT, **{key: None})
     with pytest.raises(ValueError, match="enough usable segments"), pytest.warns(UserWarning):
         seg.to_library(X[:1], dt=DT, min_demos=50)

@@ -122,7 +122,7 @@ def segmentation_library(
         raise ValueError(f"min_demos must be an integer >= 2; got {min_demos!r}")
     if isinstance(n_basis, bool) or int(n_basis) != n_basis or n_basis < 2:
         raise ValueError(f"n_basis must be an integer >= 2; got {n_basis!r}")
-    for key in ("demos", "space", "dof_names", "dt", "robot", "source", "n_basis"):
+    for key in ("indices", "space", "dof_names", "dt", "robot", "source", "settings"):
         if key in library_kwargs:
             raise ValueError(f"to_library sets {key!r} itself; it is not a library setting here")
     names, data, dt_use, space_use, cols, robot_use = _recordings_of(
