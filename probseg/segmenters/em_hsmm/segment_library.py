@@ -64,13 +64,12 @@ def _recordings_of(seg, X, dt, space, dof_names, robot):
         dt_use = rates.pop()
         dt_use = dt if dt_use is None else dt_use
         return [r.name for r in recs], [r.data for r in recs], dt_use, X.space, X.dof_names, X.robot
-    dt_use = dt if dt is not None else seg.dt_
-    Xc = seg._check_X(X, n_dofs=seg.n_dofs_, dt=dt_use)  # a list of (T, D) arrays
     d = int(seg.n_dofs_)
     names = list(dof_names) if dof_names is not None else [f"dof{i}" for i in range(d)]
     if len(names) != d:
         raise ValueError(f"dof_names must name the {d} columns of X; got {len(names)} names")
-    return [f"demo{i}" for i in range(len(Xc))], Xc, dt_use, space or "cartesian", names, robot
+    dt_use = dt if dt is not None else seg.dt_
+    return None, X, dt_use, space or "cartesian", names, robot  # X is checked by the caller
 
 
 def segmentation_library(
@@ -130,6 +129,7 @@ def segmentation_library(
     )
     # the segments become demonstrations: NaN stretches filled (or refused) as in predict
     data = seg._check_X(data, n_dofs=seg.n_dofs_, dt=dt_use)
+    names = names or [f"demo{i}" for i in range(len(data))]
     bounds = seg.predict(data, dt=dt_use)
     labels = seg.predict_labels(data, dt=dt_use)
     recs = []
